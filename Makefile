@@ -1,0 +1,25 @@
+# make run   sets up .venv and runs the main job on the embedded synthetic dataset
+# make test  sets up .venv, checks formatting and lint, and runs the tests
+BIN := .venv/bin
+TARGET ?= results/fold_patient4/eval.csv
+CORES ?= 2
+
+.PHONY: setup run test lint
+
+setup: .venv/.installed
+
+.venv/.installed: envs/setup.sh envs/requirements.txt pyproject.toml
+	bash envs/setup.sh
+	touch $@
+
+run: setup
+	$(BIN)/snakemake --cores $(CORES) $(TARGET)
+
+lint: setup
+	$(BIN)/ruff check src tests workflow benchmarks
+	$(BIN)/ruff format --check src tests workflow benchmarks
+	$(BIN)/snakefmt --check Snakefile workflow
+	$(BIN)/snakemake --lint
+
+test: lint
+	$(BIN)/pytest

@@ -1,0 +1,196 @@
+"""The sparse-form training data of one video and its one reader (paper, "Training Data").
+
+A ``SparseVideo`` holds, at training resolution, the registered frames of a video, their camera
+poses, the filtered SfM points and the smoothed point visibility. From these it forms, for any
+frame pair (j, k), the sparse depth map Z^s_j (eq. 3), the sparse soft mask M_j (eq. 5) and the
+sparse flow map F^s_{j,k} (eq. 4). Frames are addressed by their position ``j`` in the list of
+registered frames (``frame_index[j]`` is the frame's index in the video).
+
+On disk (one folder per video, written by the ``sparse_data`` stage)::
+
+    camera.json         {"width", "height", "fx", "fy", "cx", "cy"}: pinhole intrinsics, OpenCV pixels
+    frames.parquet      frame_pos, frame, qw, qx, qy, qz, tx, ty, tz   (cam_from_world)
+    points.parquet      point, x, y, z, track_length, weight          (world frame, SfM units)
+    observations.parquet frame_pos, point, u, v, depth                (smoothed visibility, inside
+                                                                       the mask, depth > 0)
+    images.npy          (N, H, W, 3) uint8 RGB, undistorted, cropped, downsampled
+    mask.npy            (H, W) uint8, 1 inside the (eroded) field of view
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from endodepth.geometry import make_pose, matrix_from_quaternion, project, quaternion_from_matrix
+
+__all__ = ["SparseVideo", "load_sparse_video", "save_sparse_video"]
+
+OBSERVATION_COLUMNS = ["frame_pos", "point", "u", "v", "depth"]
+POINT_COLUMNS = ["point", "x", "y", "z", "track_length", "weight"]
+POSE_COLUMNS = ["qw", "qx", "qy", "qz", "tx", "ty", "tz"]
+
+
+@dataclass(frozen=True)
+class SparseVideo:
+    """Sparse-form data of one video at training resolution.
+
+    Attributes:
+        images: ``(N, H, W, 3)`` uint8 RGB registered frames.
+        mask: ``(H, W)`` bool field-of-view mask.
+        K: ``(3, 3)`` float64 intrinsics.
+        frame_index: ``(N,)`` int index of each registered frame in the video.
+        cam_from_world: ``(N, 4, 4)`` float64 world-to-camera poses.
+        points: table with columns ``point, x, y, z, track_length, weight`` (weight: the soft-mask
+            value of the point, eq. 5).
+        observations: table with columns ``frame_pos, point, u, v, depth``: point ``point`` counts
+            as visible in registered frame ``frame_pos``, where it projects to ``(u, v)`` at z-depth
+            ``depth``.
+    """
+
+    images: np.ndarray
+    mask: np.ndarray
+    K: np.ndarray
+    frame_index: np.ndarray
+    cam_from_world: np.ndarray
+    points: pd.DataFrame
+    observations: pd.DataFrame
+
+    def __post_init__(self) -> None:
+        n, h, w = self.images.shape[:3]
+        if self.mask.shape != (h, w):
+            raise ValueError(f"mask shape {self.mask.shape} does not match images {(h, w)}")
+        if len(self.frame_index) != n or self.cam_from_world.shape != (n, 4, 4):
+            raise ValueError(f"need {n} frame indices and (N, 4, 4) poses for {n} images")
+
+    @property
+    def height(self) -> int:
+        return int(self.images.shape[1])
+
+    @property
+    def width(self) -> int:
+        return int(self.images.shape[2])
+
+    def __len__(self) -> int:
+        return int(self.images.shape[0])
+
+    @cached_property
+    def _xyz(self) -> np.ndarray:
+        return self.points[["x", "y", "z"]].to_numpy(np.float64)
+
+    @cached_property
+    def _row_of_point(self) -> pd.Series:
+        return pd.Series(np.arange(len(self.points)), index=self.points["point"].to_numpy())
+
+    @cached_property
+    def _per_frame(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """Per frame: flat pixel index, point row, precise (u, v) and depth, one point a pixel.
+
+        Where several points round to one pixel the nearest one is kept.
+        """
+        obs = self.observations
+        pixel_u = np.rint(obs["u"].to_numpy()).astype(np.int64)
+        pixel_v = np.rint(obs["v"].to_numpy()).astype(np.int64)
+        flat = pixel_v * self.width + pixel_u
+        frame_pos = obs["frame_pos"].to_numpy()
+        depth = obs["depth"].to_numpy(np.float64)
+        order = np.lexsort((depth, flat, frame_pos))
+        first = np.ones(len(order), dtype=bool)
+        key = np.stack([frame_pos[order], flat[order]])
+        first[1:] = np.any(key[:, 1:] != key[:, :-1], axis=0)
+        kept = order[first]
+        rows = self._row_of_point.loc[obs["point"].to_numpy()[kept]].to_numpy()
+        uv = obs[["u", "v"]].to_numpy(np.float64)[kept]
+        bounds = np.searchsorted(frame_pos[kept], np.arange(len(self) + 1))
+        return [
+            (flat[kept][a:b], rows[a:b], uv[a:b], depth[kept][a:b])
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+        ]
+
+    def _scatter(self, flat: np.ndarray, values: np.ndarray, channels: int = 1) -> np.ndarray:
+        out = np.zeros((channels, self.height * self.width), dtype=np.float32)
+        out[:, flat] = values.reshape(channels, -1)
+        return out.reshape(channels, self.height, self.width)
+
+    def sparse_depth(self, j: int) -> np.ndarray:
+        """Sparse depth map Z^s_j (eq. 3): ``(H, W)`` float32, 0 where no point projects."""
+        flat, _, _, depth = self._per_frame[j]
+        return self._scatter(flat, depth)[0]
+
+    def soft_mask(self, j: int) -> np.ndarray:
+        """Sparse soft mask M_j (eq. 5): ``(H, W)`` float32, the point weights, 0 elsewhere."""
+        flat, rows, _, _ = self._per_frame[j]
+        return self._scatter(flat, self.points["weight"].to_numpy()[rows])[0]
+
+    def sparse_flow(self, j: int, k: int) -> np.ndarray:
+        """Sparse flow map F^s_{j,k} (eq. 4): ``(2, H, W)`` float32, normalised by (W, H).
+
+        The flow at a point's pixel in frame j is its projection in frame k minus its
+        projection in frame j; its visibility in frame k is not required (as in the paper).
+        """
+        flat, rows, uv_j, _ = self._per_frame[j]
+        cam_k_points = self._xyz[rows] @ self.cam_from_world[k, :3, :3].T
+        uv_k, _ = project(cam_k_points + self.cam_from_world[k, :3, 3], self.K)
+        flow = (uv_k - uv_j) / np.array([self.width, self.height])
+        return self._scatter(flat, flow.T, channels=2)
+
+
+def save_sparse_video(folder: str | Path, video: SparseVideo) -> None:
+    """Write ``video`` to ``folder`` in the layout of this module's docstring."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    fx, fy, cx, cy = video.K[0, 0], video.K[1, 1], video.K[0, 2], video.K[1, 2]
+    camera = {"width": video.width, "height": video.height, "fx": fx, "fy": fy, "cx": cx, "cy": cy}
+    (folder / "camera.json").write_text(json.dumps({k: float(v) for k, v in camera.items()}))
+    poses = [
+        np.concatenate([quaternion_from_matrix(pose[:3, :3]), pose[:3, 3]])
+        for pose in video.cam_from_world
+    ]
+    frames = pd.DataFrame(np.asarray(poses).reshape(-1, 7), columns=POSE_COLUMNS)
+    frames.insert(0, "frame", np.asarray(video.frame_index, dtype=np.int64))
+    frames.insert(0, "frame_pos", np.arange(len(video), dtype=np.int64))
+    frames.to_parquet(folder / "frames.parquet", index=False)
+    video.points[POINT_COLUMNS].to_parquet(folder / "points.parquet", index=False)
+    video.observations[OBSERVATION_COLUMNS].to_parquet(folder / "observations.parquet", index=False)
+    np.save(folder / "images.npy", video.images)
+    np.save(folder / "mask.npy", video.mask.astype(np.uint8))
+
+
+def load_sparse_video(folder: str | Path, mmap: bool = False) -> SparseVideo:
+    """Read a video's sparse-form data written by :func:`save_sparse_video`.
+
+    ``mmap`` memory-maps the frames instead of reading them (for large videos).
+    """
+    folder = Path(folder)
+    missing = [
+        name
+        for name in ["camera.json", "frames.parquet", "points.parquet", "observations.parquet"]
+        + ["images.npy", "mask.npy"]
+        if not (folder / name).is_file()
+    ]
+    if missing:
+        raise FileNotFoundError(
+            f"{folder} is not a sparse-data folder: missing {', '.join(missing)}; "
+            "rerun the sparse_data stage for this video"
+        )
+    camera = json.loads((folder / "camera.json").read_text())
+    K = np.array(
+        [[camera["fx"], 0.0, camera["cx"]], [0.0, camera["fy"], camera["cy"]], [0.0, 0.0, 1.0]]
+    )
+    frames = pd.read_parquet(folder / "frames.parquet").sort_values("frame_pos")
+    poses = frames[POSE_COLUMNS].to_numpy(np.float64)
+    cam_from_world = np.stack([make_pose(matrix_from_quaternion(p[:4]), p[4:]) for p in poses])
+    return SparseVideo(
+        images=np.load(folder / "images.npy", mmap_mode="r" if mmap else None),
+        mask=np.load(folder / "mask.npy").astype(bool),
+        K=K,
+        frame_index=frames["frame"].to_numpy(np.int64),
+        cam_from_world=cam_from_world.reshape(-1, 4, 4),
+        points=pd.read_parquet(folder / "points.parquet"),
+        observations=pd.read_parquet(folder / "observations.parquet"),
+    )

@@ -1,0 +1,115 @@
+"""Sheet loading, checks, wildcard constraints and input functions shared by all rules."""
+
+from pathlib import Path
+
+import pandas as pd
+from snakemake.exceptions import WorkflowError
+from snakemake.utils import validate
+
+
+STAGES = [
+    "synthesize",
+    "calibrate",
+    "undistort",
+    "sfm",
+    "filter_points",
+    "smooth_visibility",
+    "sparse_data",
+    "train",
+    "predict",
+    "evaluate",
+    "report",
+]
+OPTIONAL_COLUMNS = ["ct_surface", "landmarks", "truth"]
+FILE_COLUMNS = ["calibration_video", "video_file"] + OPTIONAL_COLUMNS
+
+
+validate(config, schema="../schemas/config.schema.yaml")
+
+
+def load_video_sheet(path):
+    """Read and check the video sheet; every problem is reported with the sheet's path."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"video sheet {path} (config key `videos`) does not exist")
+    sheet = pd.read_csv(path, sep="\t", dtype=str, comment="#", keep_default_na=False)
+    for column in OPTIONAL_COLUMNS:
+        if column not in sheet:
+            sheet[column] = ""
+    try:
+        validate(sheet.replace("", None), schema="../schemas/videos.schema.yaml")
+    except WorkflowError as error:
+        raise WorkflowError(f"video sheet {path} is invalid (rows count from 0)", error)
+    duplicated = sheet["video"][sheet["video"].duplicated()].tolist()
+    if duplicated:
+        raise ValueError(f"{path}: video ids must be unique; repeated: {duplicated}")
+    calibrations = sheet.groupby("camera")["calibration_video"].nunique()
+    ambiguous = calibrations[calibrations > 1].index.tolist()
+    if ambiguous:
+        raise ValueError(
+            f"{path}: each camera needs one calibration video; cameras {ambiguous} have several"
+        )
+    for row in sheet.itertuples():
+        for column in FILE_COLUMNS:
+            value = getattr(row, column)
+            if value and not value.startswith("results/") and not Path(value).exists():
+                raise FileNotFoundError(
+                    f"{path}: video {row.video}: {column} file {value} does not exist; "
+                    "fix the path in the sheet or remove the row"
+                )
+    return sheet.set_index("video", drop=False)
+
+
+def check_folds(sheet, folds):
+    patients = set(sheet["patient"])
+    for role in ["test", "validation"]:
+        unknown = sorted(set(folds[role]) - patients)
+        if unknown:
+            raise ValueError(
+                f"config folds.{role}: patients {unknown} are not in the video sheet "
+                f"{config['videos']} (known: {sorted(patients)})"
+            )
+
+
+videos = load_video_sheet(config["videos"])
+check_folds(videos, config["folds"])
+
+
+wildcard_constraints:
+    video="|".join(videos.index),
+    camera="|".join(videos["camera"].unique()),
+    patient="|".join(videos["patient"].unique()),
+    subject="[A-Za-z0-9_-]+",
+
+
+def video_row(wildcards):
+    return videos.loc[wildcards.video]
+
+
+def camera_calibration_video(wildcards):
+    return videos.loc[videos["camera"] == wildcards.camera, "calibration_video"].iloc[0]
+
+
+def videos_of(patients):
+    return videos.index[videos["patient"].isin(patients)].tolist()
+
+
+def fold_training_videos(patient):
+    """All videos but the test patient's and the validation subjects' (leave one patient out)."""
+    held_out = [patient] + config["folds"]["validation"]
+    return videos.index[~videos["patient"].isin(held_out)].tolist()
+
+
+def sparse_folders(video_ids):
+    return [f"results/videos/{video}/sparse" for video in video_ids]
+
+
+def fold_training_sparse(wildcards):
+    return sparse_folders(fold_training_videos(wildcards.patient))
+
+
+def fold_validation_sparse(wildcards):
+    return sparse_folders(videos_of(config["folds"]["validation"]))
+
+
+def final_targets():
+    return [f"results/fold_{patient}/eval.csv" for patient in config["folds"]["test"]]
