@@ -1,7 +1,5 @@
-"""Self-supervised dense depth estimation for monocular endoscopy (Liu et al., IEEE TMI 2019).
-
-    snakemake --cores 2 results/fold_patient4/eval.csv
-"""
+# Self-supervised dense depth estimation for monocular endoscopy (Liu et al., IEEE TMI 2019).
+# Main job: snakemake --cores 2 results/fold_patient4/eval.csv
 
 from snakemake.utils import min_version
 
@@ -12,15 +10,20 @@ configfile: "config/config.yaml"
 
 
 include: "workflow/rules/common.smk"
-
-
-for stage in STAGES:
-    if Path(f"workflow/rules/{stage}.smk").exists():
-
-        include: f"workflow/rules/{stage}.smk"
+include: "workflow/rules/synthesize.smk"
+include: "workflow/rules/calibrate.smk"
+include: "workflow/rules/undistort.smk"
+include: "workflow/rules/sfm.smk"
+include: "workflow/rules/filter_points.smk"
+include: "workflow/rules/smooth_visibility.smk"
+include: "workflow/rules/sparse_data.smk"
+include: "workflow/rules/train.smk"
+include: "workflow/rules/predict.smk"
+include: "workflow/rules/evaluate.smk"
+include: "workflow/rules/report.smk"
 
 
 rule all:
+    default_target: True
     input:
         final_targets(),
-    default_target: True

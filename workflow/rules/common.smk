@@ -1,4 +1,4 @@
-"""Sheet loading, checks, wildcard constraints and input functions shared by all rules."""
+# Sheet loading, checks, wildcard constraints and input functions shared by all rules.
 
 from pathlib import Path
 
@@ -6,20 +6,6 @@ import pandas as pd
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
-
-STAGES = [
-    "synthesize",
-    "calibrate",
-    "undistort",
-    "sfm",
-    "filter_points",
-    "smooth_visibility",
-    "sparse_data",
-    "train",
-    "predict",
-    "evaluate",
-    "report",
-]
 OPTIONAL_COLUMNS = ["ct_surface", "landmarks", "truth"]
 FILE_COLUMNS = ["calibration_video", "video_file"] + OPTIONAL_COLUMNS
 
@@ -30,7 +16,9 @@ validate(config, schema="../schemas/config.schema.yaml")
 def load_video_sheet(path):
     """Read and check the video sheet; every problem is reported with the sheet's path."""
     if not Path(path).is_file():
-        raise FileNotFoundError(f"video sheet {path} (config key `videos`) does not exist")
+        raise FileNotFoundError(
+            f"video sheet {path} (config key `videos`) does not exist"
+        )
     sheet = pd.read_csv(path, sep="\t", dtype=str, comment="#", keep_default_na=False)
     for column in OPTIONAL_COLUMNS:
         if column not in sheet:
@@ -112,4 +100,77 @@ def fold_validation_sparse(wildcards):
 
 
 def final_targets():
-    return [f"results/fold_{patient}/eval.csv" for patient in config["folds"]["test"]]
+    evaluations = [f"results/fold_{p}/eval.csv" for p in config["folds"]["test"]]
+    return evaluations + ["results/report/report.md"]
+
+
+def fold_test_videos(patient):
+    return videos_of([patient])
+
+
+def has(video, column):
+    return bool(videos.loc[video, column])
+
+
+def fold_evaluations(wildcards):
+    """Per-video evaluation tables of a fold: SfM always, dense truth and CT where available."""
+    tables = []
+    for video in fold_test_videos(wildcards.patient):
+        prefix = f"results/fold_{wildcards.patient}/eval/{video}"
+        tables.append(f"{prefix}.sfm.parquet")
+        if has(video, "truth"):
+            tables.append(f"{prefix}.dense_truth.parquet")
+        if has(video, "ct_surface") and has(video, "landmarks"):
+            tables.append(f"{prefix}.ct.parquet")
+    return tables
+
+
+def sheet_file(column):
+    """Input function: the sheet's file in ``column`` for the video of the wildcards."""
+
+    def input_file(wildcards):
+        return videos.loc[wildcards.video, column]
+
+    return input_file
+
+
+def optional_truth(wildcards):
+    return (
+        [videos.loc[wildcards.video, "truth"]] if has(wildcards.video, "truth") else []
+    )
+
+
+def qualitative_video(patient):
+    """The fold's first test video: the one the report shows."""
+    return fold_test_videos(patient)[0]
+
+
+def report_inputs(wildcards):
+    folds = config["folds"]["test"]
+    inputs = {
+        "summaries": [f"results/fold_{p}/eval.csv" for p in folds],
+        "per_frame": [f"results/fold_{p}/eval_per_frame.parquet" for p in folds],
+        "curves": [f"results/fold_{p}/training_curves.csv" for p in folds],
+        "predictions": [
+            f"results/fold_{p}/predictions/{qualitative_video(p)}.npz" for p in folds
+        ],
+        "sparse": [f"results/videos/{qualitative_video(p)}/sparse" for p in folds],
+        "calibrations": [
+            f"results/cameras/{camera}/calibration.json"
+            for camera in videos["camera"].unique()
+        ],
+        "sfm_quality": [f"results/videos/{v}/sfm_quality.tsv" for v in videos.index],
+        "sparse_stats": [f"results/videos/{v}/sparse_stats.tsv" for v in videos.index],
+    }
+    for p in folds:
+        video = qualitative_video(p)
+        if has(video, "ct_surface") and has(video, "landmarks"):
+            inputs[f"ct_clouds_{p}"] = f"results/fold_{p}/eval/{video}.ct_clouds.npz"
+            inputs[f"ct_surface_{p}"] = videos.loc[video, "ct_surface"]
+        if has(video, "truth"):
+            inputs[f"truth_{p}"] = videos.loc[video, "truth"]
+            inputs[f"undistorted_{p}"] = f"results/videos/{video}/undistorted"
+            inputs[f"calibration_{p}"] = (
+                f"results/cameras/{videos.loc[video, 'camera']}/calibration.json"
+            )
+    return inputs

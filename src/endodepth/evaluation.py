@@ -1,0 +1,273 @@
+"""The fold evaluations (paper, "Experiment Setup"): against SfM, against dense truth, against CT.
+
+Each evaluation returns a tidy per-frame table with the columns of ``FRAME_COLUMNS``
+(``evaluation`` is ``sfm``, ``dense_truth`` or ``ct``; ``scaling`` says how the prediction's
+global scale was set); :func:`summarise` turns the per-frame tables of a fold into ``eval.csv``.
+
+Coordinates: predictions live on the training grid of the video's sparse data. Landmarks are
+picked on the raw (distorted) video frame; they reach the training grid through the
+calibration's undistortion and the affine crop-and-resize that relates the undistorted
+intrinsics to the training intrinsics. Dense truth (synthetic data) is resampled to the
+training grid through the same mapping, nearest-neighbour, so that each training pixel gets the
+true depth of the ray its image shows.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from endodepth.calibration import Calibration
+from endodepth.camera import distort
+from endodepth.ct_evaluation import CtFrameResult, evaluate_frame
+from endodepth.geometry import invert, pixel_grid
+from endodepth.imlop import ImlopOptions, Surface
+from endodepth.metrics import depth_errors, scaled_depth_errors
+from endodepth.sparse_video import SparseVideo
+
+__all__ = [
+    "FRAME_COLUMNS",
+    "Grid",
+    "SUMMARY_COLUMNS",
+    "ct_evaluation",
+    "dense_truth_evaluation",
+    "landmarks_to_training_grid",
+    "sfm_evaluation",
+    "summarise",
+    "truth_to_training_grid",
+]
+
+log = logging.getLogger(__name__)
+
+FRAME_COLUMNS = ["video", "frame", "evaluation", "scaling", "metric", "value"]
+SUMMARY_COLUMNS = [
+    "fold",
+    "method",
+    "evaluation",
+    "scaling",
+    "metric",
+    "mean",
+    "std",
+    "median",
+    "n",
+]
+SCALINGS = ("depth_scaling", "median")
+SFM_METRICS = ("abs_rel", "rmse_log", "delta_1.25", "delta_1.5625", "delta_1.953125")
+MIN_DEPTH = 1e-6
+
+
+@dataclass(frozen=True)
+class Grid:
+    """How the training grid relates to a raw video frame (undistorted, then cropped and resized).
+
+    ``raw_K, distortion``: the calibration of the raw frames; ``undistorted_K``: the pinhole
+    camera of the undistorted frames; ``K``: the pinhole camera of the training grid
+    ``height x width``.
+    """
+
+    raw_K: np.ndarray
+    distortion: np.ndarray
+    undistorted_K: np.ndarray
+    K: np.ndarray
+    height: int
+    width: int
+
+    @classmethod
+    def of_video(
+        cls, calibration: Calibration, undistorted_K: np.ndarray, video: SparseVideo
+    ) -> Grid:
+        """The grid of ``video``'s sparse data, undistorted with ``calibration``."""
+        return cls(
+            raw_K=calibration.K,
+            distortion=calibration.distortion,
+            undistorted_K=undistorted_K,
+            K=video.K,
+            height=video.height,
+            width=video.width,
+        )
+
+    def undistorted_from_training(self, uv: np.ndarray) -> np.ndarray:
+        scale = np.diag(self.undistorted_K)[:2] / np.diag(self.K)[:2]
+        return (uv - self.K[:2, 2]) * scale + self.undistorted_K[:2, 2]
+
+    def training_from_undistorted(self, uv: np.ndarray) -> np.ndarray:
+        scale = np.diag(self.K)[:2] / np.diag(self.undistorted_K)[:2]
+        return (uv - self.undistorted_K[:2, 2]) * scale + self.K[:2, 2]
+
+
+def rows(video: str, frame: int, evaluation: str, scaling: str, values: dict) -> list[tuple]:
+    return [(video, frame, evaluation, scaling, name, float(v)) for name, v in values.items()]
+
+
+def positive(depth: np.ndarray) -> np.ndarray:
+    """Predictions as depths: a linear output can dip below zero where the net is unsure."""
+    return np.maximum(depth, MIN_DEPTH)
+
+
+def sfm_evaluation(
+    name: str,
+    depth: np.ndarray,
+    video: SparseVideo,
+    epsilon: float = 1e-8,
+    min_relative_depth: float = 0.0,
+) -> pd.DataFrame:
+    """Paper Table I: prediction vs the sparse SfM depth of every registered frame.
+
+    ``depth: (N, H, W)`` predictions of the N registered frames of ``video``. The scale is
+    set per frame by the Depth Scaling layer (eq. 6, soft mask as M) or by the median ratio;
+    the metrics are scored at the frame's valid sparse positions.
+    """
+    table = []
+    for j in range(len(video)):
+        sparse = video.sparse_depth(j)
+        valid = sparse > 0
+        if not valid.any():
+            continue
+        for scaling in SCALINGS:
+            errors = scaled_depth_errors(
+                positive(depth[j]),
+                sparse,
+                valid,
+                scaling,
+                mask=video.soft_mask(j),
+                epsilon=epsilon,
+                min_relative_depth=min_relative_depth,
+            )
+            values = {m: errors[m] for m in SFM_METRICS} | {"n_valid": errors["n_valid"]}
+            table += rows(name, int(video.frame_index[j]), "sfm", scaling, values)
+    return pd.DataFrame(table, columns=FRAME_COLUMNS)
+
+
+def truth_to_training_grid(raw_depth: np.ndarray, grid: Grid) -> np.ndarray:
+    """Resample raw-grid maps ``(N, H_raw, W_raw)`` to the training grid ``(N, H, W)``."""
+    training_uv = pixel_grid(grid.height, grid.width).reshape(-1, 2)
+    undistorted = grid.undistorted_from_training(training_uv)
+    normalised = (undistorted - grid.undistorted_K[:2, 2]) / np.diag(grid.undistorted_K)[:2]
+    raw = distort(normalised, grid.distortion) * np.diag(grid.raw_K)[:2] + grid.raw_K[:2, 2]
+    map_u = raw[:, 0].reshape(grid.height, grid.width).astype(np.float32)
+    map_v = raw[:, 1].reshape(grid.height, grid.width).astype(np.float32)
+    return np.stack(
+        [cv2.remap(d, map_u, map_v, cv2.INTER_NEAREST, borderValue=0.0) for d in raw_depth]
+    )
+
+
+def dense_truth_evaluation(
+    name: str,
+    depth: np.ndarray,
+    video: SparseVideo,
+    true_depth: np.ndarray,
+    max_depth_mm: float | None = None,
+    epsilon: float = 1e-8,
+) -> pd.DataFrame:
+    """Synthetic data only: prediction vs the true dense depth inside the field of view.
+
+    ``true_depth: (N, H, W)`` mm on the training grid, for the registered frames. Scalings:
+    ``depth_scaling`` (eq. 6 against the true depth at the frame's sparse points, so that the
+    scale comes from the same positions SfM gives) and ``median`` (over the field of view, as
+    peers report).
+    """
+    table = []
+    for j in range(len(video)):
+        valid = video.mask & (true_depth[j] > 0)
+        if not valid.any():
+            continue
+        sparse_positions = (video.sparse_depth(j) > 0) & valid
+        prediction = positive(depth[j])
+        for scaling in SCALINGS:
+            if scaling == "depth_scaling":
+                if not sparse_positions.any():
+                    continue
+                scale = float(
+                    np.sum(
+                        true_depth[j][sparse_positions] / (prediction[sparse_positions] + epsilon)
+                    )
+                    / sparse_positions.sum()
+                )
+            else:
+                scale = float(np.median(true_depth[j][valid]) / np.median(prediction[valid]))
+            scaled, truth = scale * prediction[valid], true_depth[j][valid]
+            if max_depth_mm is not None:
+                scaled, truth = np.minimum(scaled, max_depth_mm), np.minimum(truth, max_depth_mm)
+            values = depth_errors(scaled, truth) | {"n_valid": int(valid.sum())}
+            table += rows(name, int(video.frame_index[j]), "dense_truth", scaling, values)
+    return pd.DataFrame(table, columns=FRAME_COLUMNS)
+
+
+def landmarks_to_training_grid(raw_uv: np.ndarray, grid: Grid) -> np.ndarray:
+    """Landmark pixels ``(L, 2)`` picked on the raw video frame -> training-grid pixels."""
+    undistorted = cv2.undistortPoints(
+        raw_uv.reshape(-1, 1, 2).astype(np.float64),
+        grid.raw_K,
+        grid.distortion,
+        P=grid.undistorted_K,
+    )[:, 0]
+    return grid.training_from_undistorted(undistorted)
+
+
+def ct_evaluation(
+    name: str,
+    depth: np.ndarray,
+    video: SparseVideo,
+    grid: Grid,
+    surface: Surface,
+    landmarks: pd.DataFrame,
+    n_points: int,
+    seed: int,
+    options: ImlopOptions,
+    truth: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[pd.DataFrame, dict[int, CtFrameResult]]:
+    """Paper Fig. 4: register each landmark frame's prediction to the CT surface (IMLOP).
+
+    ``landmarks`` has columns ``frame, landmark, u, v, x_mm, y_mm, z_mm`` (raw-frame pixels).
+    Frames that SfM did not register have no prediction here and are logged and skipped.
+    ``truth``: synthetic ``(true_depth: (N, H, W) mm on the training grid, cam_from_world:
+    (N, 4, 4))`` of the registered frames, for the true target registration error.
+    Returns the per-frame table and the registration of each frame.
+    """
+    position = {int(frame): j for j, frame in enumerate(video.frame_index)}
+    table, results = [], {}
+    for frame, picks in landmarks.groupby("frame"):
+        j = position.get(int(frame))
+        if j is None:
+            log.warning("%s: landmark frame %d was not registered by SfM; skipped", name, frame)
+            continue
+        pixels = landmarks_to_training_grid(picks[["u", "v"]].to_numpy(np.float64), grid)
+        frame_truth = None if truth is None else (truth[0][j], invert(truth[1][j]))
+        result = evaluate_frame(
+            positive(depth[j]),
+            video.K,
+            surface,
+            pixels,
+            picks[["x_mm", "y_mm", "z_mm"]].to_numpy(np.float64),
+            valid=video.mask,
+            n_points=n_points,
+            seed=seed + int(frame),
+            options=options,
+            truth=frame_truth,
+        )
+        values = {
+            "residual_mm": result.residual_mm,
+            "initial_residual_mm": result.initial_residual_mm,
+            "scale": result.registration.scale,
+            "bound_active": float(result.registration.bound_active),
+        }
+        if result.tre_mm is not None:
+            values["tre_mm"] = result.tre_mm
+        table += rows(name, int(frame), "ct", "similarity", values)
+        results[int(frame)] = result
+        log.info("%s frame %d: residual %.3f mm", name, frame, result.residual_mm)
+    return pd.DataFrame(table, columns=FRAME_COLUMNS), results
+
+
+def summarise(per_frame: pd.DataFrame, fold: str, method: str) -> pd.DataFrame:
+    """``eval.csv``: one row per (evaluation, scaling, metric): mean, std, median, n frames."""
+    groups = per_frame.groupby(["evaluation", "scaling", "metric"], sort=True)["value"]
+    summary = groups.agg(["mean", "std", "median", "count"]).reset_index()
+    summary = summary.rename(columns={"count": "n"})
+    summary.insert(0, "method", method)
+    summary.insert(0, "fold", fold)
+    return summary[SUMMARY_COLUMNS]

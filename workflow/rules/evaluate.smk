@@ -1,0 +1,94 @@
+# Evaluation of a fold (paper, "Experiment Setup"): against SfM, dense truth and CT.
+
+
+rule evaluate_sfm:
+    input:
+        predictions="results/fold_{patient}/predictions/{video}.npz",
+        sparse="results/videos/{video}/sparse",
+    output:
+        "results/fold_{patient}/eval/{video}.sfm.parquet",
+    log:
+        "logs/evaluate_sfm/{patient}/{video}.log",
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    params:
+        prediction=config["evaluation"]["prediction"],
+    script:
+        "../scripts/evaluate_sfm.py"
+
+
+rule evaluate_dense_truth:
+    input:
+        predictions="results/fold_{patient}/predictions/{video}.npz",
+        sparse="results/videos/{video}/sparse",
+        undistorted="results/videos/{video}/undistorted",
+        calibration=video_calibration,
+        truth=sheet_file("truth"),
+    output:
+        "results/fold_{patient}/eval/{video}.dense_truth.parquet",
+    log:
+        "logs/evaluate_dense_truth/{patient}/{video}.log",
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 1
+    resources:
+        mem_mb=4000,
+        runtime=10,
+    params:
+        dense_truth=config["evaluation"]["dense_truth"],
+        prediction=config["evaluation"]["prediction"],
+    script:
+        "../scripts/evaluate_dense_truth.py"
+
+
+rule evaluate_ct:
+    input:
+        predictions="results/fold_{patient}/predictions/{video}.npz",
+        sparse="results/videos/{video}/sparse",
+        undistorted="results/videos/{video}/undistorted",
+        calibration=video_calibration,
+        ct_surface=sheet_file("ct_surface"),
+        landmarks=sheet_file("landmarks"),
+        truth=optional_truth,
+    output:
+        table="results/fold_{patient}/eval/{video}.ct.parquet",
+        clouds="results/fold_{patient}/eval/{video}.ct_clouds.npz",
+    log:
+        "logs/evaluate_ct/{patient}/{video}.log",
+    benchmark:
+        "benchmarks/evaluate_ct/{patient}/{video}.tsv"
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 1
+    resources:
+        mem_mb=4000,
+        runtime=20,
+    params:
+        ct=config["evaluation"]["ct"],
+        imlop=config["imlop"],
+    script:
+        "../scripts/evaluate_ct.py"
+
+
+rule evaluate:
+    input:
+        fold_evaluations,
+    output:
+        summary="results/fold_{patient}/eval.csv",
+        per_frame="results/fold_{patient}/eval_per_frame.parquet",
+    log:
+        "logs/evaluate/{patient}.log",
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    params:
+        method=config["evaluation"]["method"],
+    script:
+        "../scripts/evaluate.py"

@@ -1,0 +1,42 @@
+# Depth of every registered frame of a fold's test videos (the paper's application phase).
+
+
+rule predict:
+    input:
+        model="results/fold_{patient}/model.pt",
+        sparse="results/videos/{video}/sparse",
+    output:
+        "results/fold_{patient}/predictions/{video}.npz",
+    log:
+        "logs/predict/{patient}/{video}.log",
+    benchmark:
+        "benchmarks/predict/{patient}/{video}.tsv"
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=20,
+    params:
+        prediction=config["evaluation"]["prediction"],
+        device=config["training"]["device"],
+    script:
+        "../scripts/predict.py"
+
+
+rule point_clouds:
+    input:
+        predictions="results/fold_{patient}/predictions/{video}.npz",
+        sparse="results/videos/{video}/sparse",
+    output:
+        directory("results/fold_{patient}/point_clouds/{video}"),
+    log:
+        "logs/point_clouds/{patient}/{video}.log",
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=10,
+    script:
+        "../scripts/point_clouds.py"

@@ -1,0 +1,15 @@
+"""A fold's evaluation table (eval.csv) and its per-frame values, from the per-video tables."""
+
+import logging
+
+import pandas as pd
+
+from endodepth.evaluation import summarise
+
+logging.basicConfig(filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(message)s")
+per_frame = pd.concat([pd.read_parquet(path) for path in snakemake.input], ignore_index=True)
+per_frame.insert(0, "fold", f"fold_{snakemake.wildcards.patient}")
+per_frame.to_parquet(snakemake.output.per_frame, index=False)
+summary = summarise(per_frame, f"fold_{snakemake.wildcards.patient}", snakemake.params.method)
+summary.to_csv(snakemake.output.summary, index=False)
+logging.info("wrote %d summary rows from %d per-frame values", len(summary), len(per_frame))

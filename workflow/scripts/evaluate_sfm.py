@@ -1,0 +1,20 @@
+"""SfM-based evaluation of one test video (paper, Table I)."""
+
+import logging
+
+from endodepth.evaluation import sfm_evaluation
+from endodepth.prediction import load_predictions
+from endodepth.sparse_video import load_sparse_video
+
+logging.basicConfig(filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(message)s")
+predictions = load_predictions(snakemake.input.predictions)
+video = load_sparse_video(snakemake.input.sparse)
+table = sfm_evaluation(
+    snakemake.wildcards.video,
+    predictions["depth"],
+    video,
+    epsilon=snakemake.params.prediction["epsilon"],
+    min_relative_depth=snakemake.params.prediction["min_relative_depth"],
+)
+table.to_parquet(snakemake.output[0], index=False)
+logging.info("scored %d frames", table["frame"].nunique())

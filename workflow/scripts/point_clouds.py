@@ -1,0 +1,17 @@
+"""Coloured PLY point clouds of a video's predictions, scaled to SfM units (one file a frame)."""
+
+import logging
+from pathlib import Path
+
+from endodepth.prediction import load_predictions, write_point_cloud
+from endodepth.sparse_video import load_sparse_video
+
+logging.basicConfig(filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(message)s")
+predictions = load_predictions(snakemake.input.predictions)
+video = load_sparse_video(snakemake.input.sparse)
+folder = Path(snakemake.output[0])
+folder.mkdir(parents=True)
+for j, frame in enumerate(predictions["frame"]):
+    depth = predictions["scale"][j] * predictions["depth"][j]
+    write_point_cloud(folder / f"{frame:06d}.ply", depth, video.images[j], video.mask, video.K)
+logging.info("wrote %d point clouds to %s", len(predictions["frame"]), folder)
