@@ -23,10 +23,10 @@ import pandas as pd
 
 from endodepth.calibration import Calibration
 from endodepth.camera import distort
-from endodepth.ct_evaluation import CtFrameResult, evaluate_frame
+from endodepth.ct_evaluation import CtFrameResult, evaluate_frame, frame_summary
 from endodepth.geometry import invert, pixel_grid
 from endodepth.imlop import ImlopOptions, Surface
-from endodepth.metrics import depth_errors, scaled_depth_errors
+from endodepth.metrics import scaled_depth_errors
 from endodepth.sparse_video import SparseVideo
 
 __all__ = [
@@ -175,25 +175,21 @@ def dense_truth_evaluation(
         valid = video.mask & (true_depth[j] > 0)
         if not valid.any():
             continue
-        sparse_positions = (video.sparse_depth(j) > 0) & valid
-        prediction = positive(depth[j])
+        at_sparse_points = np.where(video.sparse_depth(j) > 0, true_depth[j], 0.0)
         for scaling in SCALINGS:
-            if scaling == "depth_scaling":
-                if not sparse_positions.any():
-                    continue
-                scale = float(
-                    np.sum(
-                        true_depth[j][sparse_positions] / (prediction[sparse_positions] + epsilon)
-                    )
-                    / sparse_positions.sum()
-                )
-            else:
-                scale = float(np.median(true_depth[j][valid]) / np.median(prediction[valid]))
-            scaled, truth = scale * prediction[valid], true_depth[j][valid]
-            if max_depth_mm is not None:
-                scaled, truth = np.minimum(scaled, max_depth_mm), np.minimum(truth, max_depth_mm)
-            values = depth_errors(scaled, truth) | {"n_valid": int(valid.sum())}
-            table += rows(name, int(video.frame_index[j]), "dense_truth", scaling, values)
+            if scaling == "depth_scaling" and not np.any(at_sparse_points > 0):
+                continue
+            errors = scaled_depth_errors(
+                positive(depth[j]),
+                true_depth[j],
+                valid,
+                scaling,
+                mask=video.soft_mask(j) * (at_sparse_points > 0),
+                scale_reference=at_sparse_points,
+                max_depth=max_depth_mm,
+                epsilon=epsilon,
+            )
+            table += rows(name, int(video.frame_index[j]), "dense_truth", scaling, errors)
     return pd.DataFrame(table, columns=FRAME_COLUMNS)
 
 
@@ -249,14 +245,7 @@ def ct_evaluation(
             options=options,
             truth=frame_truth,
         )
-        values = {
-            "residual_mm": result.residual_mm,
-            "initial_residual_mm": result.initial_residual_mm,
-            "scale": result.registration.scale,
-            "bound_active": float(result.registration.bound_active),
-        }
-        if result.tre_mm is not None:
-            values["tre_mm"] = result.tre_mm
+        values = {k: v for k, v in frame_summary(result).items() if v is not None}
         table += rows(name, int(frame), "ct", "similarity", values)
         results[int(frame)] = result
         log.info("%s frame %d: residual %.3f mm", name, frame, result.residual_mm)

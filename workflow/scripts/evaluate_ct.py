@@ -3,13 +3,12 @@
 import logging
 
 import cv2  # noqa: F401  (before anything that may load pycolmap)
-import numpy as np
 import pandas as pd
-import trimesh
 
 from endodepth.calibration import load_calibration
+from endodepth.ct_evaluation import read_surface, write_registered_clouds
 from endodepth.evaluation import Grid, ct_evaluation, truth_to_training_grid
-from endodepth.imlop import ImlopOptions, Surface
+from endodepth.imlop import ImlopOptions
 from endodepth.prediction import load_predictions
 from endodepth.sparse_video import load_sparse_video
 from endodepth.synthetic.truth import read_truth
@@ -23,9 +22,6 @@ grid = Grid.of_video(
     read_undistorted(snakemake.input.undistorted).K,
     video,
 )
-mesh = trimesh.load_mesh(snakemake.input.ct_surface, process=False)
-if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-    raise ValueError(f"{snakemake.input.ct_surface}: not a triangle mesh (CT surface, mm)")
 truth = None
 if snakemake.input.truth:
     true = read_truth(snakemake.input.truth[0])
@@ -39,17 +35,18 @@ table, results = ct_evaluation(
     predictions["depth"],
     video,
     grid,
-    Surface(np.asarray(mesh.vertices), np.asarray(mesh.faces), threads=snakemake.threads),
+    read_surface(snakemake.input.ct_surface, threads=snakemake.threads),
     pd.read_csv(snakemake.input.landmarks),
     n_points=ct["n_points"],
     seed=ct["seed"],
     options=ImlopOptions(**snakemake.params.imlop),
     truth=truth,
 )
+if not results:
+    raise ValueError(
+        f"{snakemake.input.landmarks}: none of its frames was registered by SfM, so none has a "
+        "prediction to register to the CT surface; pick landmarks in registered frames "
+        f"(see results/videos/{snakemake.wildcards.video}/sparse/frames.parquet)"
+    )
 table.to_parquet(snakemake.output.table, index=False)
-np.savez_compressed(
-    snakemake.output.clouds,
-    frame=np.array(sorted(results)),
-    **{f"registered_{f}": r.registered for f, r in results.items()},
-    **{f"pixels_{f}": r.pixels for f, r in results.items()},
-)
+write_registered_clouds(snakemake.output.clouds, list(results), list(results.values()))

@@ -43,7 +43,7 @@ def qualitative_row(patient, video_name, predictions_path, sparse_path, per_fram
             if len(clouds["frame"]):
                 frame = int(clouds["frame"][0])
                 j = int(np.flatnonzero(video.frame_index == frame)[0])
-                registered = clouds[f"registered_{frame}"]
+                registered = clouds["registered"][0]
         if registered is not None:
             ct = frames[(frames["evaluation"] == "ct") & (frames["frame"] == frame)]
             scale = float(ct.loc[ct["metric"] == "scale", "value"].iloc[0])
