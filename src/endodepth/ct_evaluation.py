@@ -1,0 +1,273 @@
+"""CT-based evaluation (paper, "Experiment Setup" and Fig. 4): register a depth map to the CT surface.
+
+One frame: depth prediction + intrinsics -> oriented point cloud (camera frame) -> ``n_points``
+uniformly sampled points -> initial similarity from landmark pairs (Umeyama) -> bounded IMLOP
+-> residual error, the mean distance of the registered points to their closest surface points
+(mm). On synthetic data the true target registration error is reported as well. Formats and
+conventions: docs/evaluation.md.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from scipy import ndimage
+
+from endodepth.geometry import backproject, rotation_angle_deg, transform, umeyama
+from endodepth.imlop import ImlopOptions, ImlopResult, Similarity, Surface, register
+
+__all__ = [
+    "CtFrameResult",
+    "evaluate_frame",
+    "frame_summary",
+    "initial_alignment",
+    "landmark_points",
+    "orient_surface",
+    "oriented_cloud",
+    "read_surface",
+    "residual_mm",
+    "sample_uniform",
+    "target_registration_error",
+    "true_points",
+    "write_registered_clouds",
+]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CtFrameResult:
+    """Registration of one frame to the CT surface."""
+
+    residual_mm: float
+    """Mean distance of the registered points to their closest surface points."""
+    tre_mm: float | None
+    """Mean distance of the registered points to their true places (synthetic data only)."""
+    initial_residual_mm: float
+    registration: ImlopResult
+    initial: Similarity
+    pixels: np.ndarray
+    """``(N, 2)`` (u, v) of the sampled points."""
+    points_cam: np.ndarray
+    """``(N, 3)`` sampled points in the camera frame (units of the depth map)."""
+    registered: np.ndarray
+    """``(N, 3)`` sampled points after registration, in CT coordinates (mm)."""
+    surface_flipped: bool
+    """Whether the surface winding was reversed so that its normals face the cavity."""
+
+
+def read_surface(path: str | os.PathLike, threads: int = 1) -> Surface:
+    """CT surface mesh (PLY or any format trimesh reads, mm) as a :class:`Surface`.
+
+    The winding is kept as stored (no processing), so face normals keep their side.
+    """
+    try:
+        mesh = trimesh.load(path, process=False, force="mesh")
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path}: cannot read the CT surface mesh ({error})") from error
+    if len(mesh.faces) == 0:
+        raise ValueError(f"{path}: the CT surface has no triangles; export it as a triangle mesh")
+    return Surface(mesh.vertices, mesh.faces, threads)
+
+
+def oriented_cloud(
+    depth: np.ndarray, K: np.ndarray, valid: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Back-projected points with normals of every usable pixel of ``depth: (H, W)``.
+
+    Normals are the cross product of the image-space gradients (central differences) of the
+    back-projected points, oriented toward the camera. A pixel is usable when it and its four
+    neighbours are valid (``valid: (H, W)`` bool, default all) with finite positive depth.
+    Returns ``points: (M, 3)``, unit ``normals: (M, 3)`` in the camera frame and
+    ``pixels: (M, 2)`` (u, v).
+    """
+    if depth.ndim != 2:
+        raise ValueError(f"depth must be (H, W), got {depth.shape}")
+    good = np.isfinite(depth) & (depth > 0)
+    if valid is not None:
+        good &= valid.astype(bool)
+    usable = ndimage.binary_erosion(good, structure=ndimage.generate_binary_structure(2, 1))
+    points = backproject(np.where(good, depth, 1.0), K)  # HxWx3
+    along_v, along_u = np.gradient(points, axis=(0, 1))
+    normals = np.cross(along_u, along_v)
+    normals *= np.where(np.sum(normals * points, axis=-1, keepdims=True) > 0, -1.0, 1.0)
+    lengths = np.linalg.norm(normals, axis=-1)
+    usable &= lengths > 0
+    v, u = np.nonzero(usable)
+    unit_normals = normals[v, u] / lengths[v, u, None]
+    return points[v, u], unit_normals, np.stack([u, v], axis=1).astype(np.float64)
+
+
+def sample_uniform(count: int, n_points: int, seed: int) -> np.ndarray:
+    """Indices of ``n_points`` of ``count`` items drawn uniformly without replacement (sorted)."""
+    if count < n_points:
+        raise ValueError(f"cannot sample {n_points} points from a cloud of {count} usable pixels")
+    return np.sort(np.random.default_rng(seed).choice(count, size=n_points, replace=False))
+
+
+def landmark_points(depth: np.ndarray, K: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+    """Camera-frame points ``(L, 3)`` at landmark ``pixels: (L, 2)`` (u, v), bilinear depth.
+
+    Pixel centres at integer coordinates (OpenCV). All four neighbours must have finite
+    positive depth.
+    """
+    pixels = np.asarray(pixels, dtype=np.float64)
+    height, width = depth.shape
+    u, v = pixels[:, 0], pixels[:, 1]
+    inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+    if not inside.all():
+        raise ValueError(f"landmark pixels outside the {width}x{height} image: {pixels[~inside]}")
+    good = np.isfinite(depth) & (depth > 0)
+    corners = [(np.floor(v), np.floor(u)), (np.floor(v), np.ceil(u))]
+    corners += [(np.ceil(v), np.floor(u)), (np.ceil(v), np.ceil(u))]
+    usable = np.all([good[r.astype(int), c.astype(int)] for r, c in corners], axis=0)
+    if not usable.all():
+        raise ValueError(f"landmark pixels without valid depth around them: {pixels[~usable]}")
+    z = ndimage.map_coordinates(depth, [v, u], order=1, mode="nearest")
+    rays = np.concatenate([pixels, np.ones((len(pixels), 1))], axis=1) @ np.linalg.inv(K).T
+    return rays * z[:, None]
+
+
+def initial_alignment(
+    depth: np.ndarray, K: np.ndarray, pixels: np.ndarray, ct_points: np.ndarray
+) -> Similarity:
+    """Similarity camera frame -> CT from landmark pairs (Umeyama).
+
+    ``pixels: (L, 2)`` landmark positions in the frame, ``ct_points: (L, 3)`` the same
+    landmarks on the CT surface (mm), ``L >= 3`` not collinear.
+    """
+    scale, rotation, translation = umeyama(landmark_points(depth, K, pixels), ct_points)
+    return Similarity(scale, rotation, translation)
+
+
+def orient_surface(
+    surface: Surface, points: np.ndarray, normals: np.ndarray
+) -> tuple[Surface, bool]:
+    """``surface`` with face normals agreeing with the oriented cloud, and whether it flipped.
+
+    ``points, normals: (N, 3)`` already roughly aligned with the surface. Depth-map normals
+    face the camera, which lies in the cavity, so matched face normals must face the cavity
+    too; the winding is reversed when the mean agreement is negative.
+    """
+    _, triangle_ids = surface.closest(points)
+    agreement = float(np.mean(np.sum(surface.face_normals[triangle_ids] * normals, axis=1)))
+    if agreement >= 0:
+        return surface, False
+    log.warning("surface normals face away from the cavity (mean cosine %.2f): flipped", agreement)
+    return surface.flipped(), True
+
+
+def residual_mm(surface: Surface, points: np.ndarray) -> float:
+    """Residual error: mean distance of ``points: (N, 3)`` to their closest surface points."""
+    return float(surface.distance(points).mean())
+
+
+def target_registration_error(registered: np.ndarray, truth: np.ndarray) -> float:
+    """Mean distance between ``registered: (N, 3)`` points and their true places ``(N, 3)``."""
+    return float(np.linalg.norm(registered - truth, axis=1).mean())
+
+
+def true_points(
+    true_depth: np.ndarray, K: np.ndarray, world_from_cam: np.ndarray, pixels: np.ndarray
+) -> np.ndarray:
+    """True CT-frame points ``(N, 3)`` seen at integer ``pixels: (N, 2)`` (synthetic truth)."""
+    u, v = pixels[:, 0].astype(int), pixels[:, 1].astype(int)
+    return transform(world_from_cam, backproject(true_depth, K)[v, u])
+
+
+def evaluate_frame(
+    depth: np.ndarray,
+    K: np.ndarray,
+    surface: Surface,
+    landmark_pixels: np.ndarray,
+    landmark_ct_points: np.ndarray,
+    valid: np.ndarray | None = None,
+    n_points: int = 3000,
+    seed: int = 0,
+    options: ImlopOptions | None = None,
+    truth: tuple[np.ndarray, np.ndarray] | None = None,
+) -> CtFrameResult:
+    """Register one depth map to the CT surface and measure the residual error.
+
+    ``depth: (H, W)`` z-depth (any scale), ``K: (3, 3)``, ``valid: (H, W)`` field-of-view mask,
+    ``landmark_pixels: (L, 2)`` and ``landmark_ct_points: (L, 3)`` (mm). ``truth`` is the
+    synthetic ``(true_depth: (H, W) mm, world_from_cam: (4, 4))`` for the true TRE.
+    """
+    points, normals, pixels = oriented_cloud(depth, K, valid)
+    chosen = sample_uniform(len(points), n_points, seed)
+    points, normals, pixels = points[chosen], normals[chosen], pixels[chosen]
+    initial = initial_alignment(depth, K, landmark_pixels, landmark_ct_points)
+    surface, flipped = orient_surface(surface, initial.apply(points), normals @ initial.rotation.T)
+    registration = register(points, normals, surface, initial, options)
+    registered = registration.similarity.apply(points)
+    tre = None
+    if truth is not None:
+        tre = target_registration_error(registered, true_points(truth[0], K, truth[1], pixels))
+    return CtFrameResult(
+        residual_mm=residual_mm(surface, registered),
+        tre_mm=tre,
+        initial_residual_mm=residual_mm(surface, initial.apply(points)),
+        registration=registration,
+        initial=initial,
+        pixels=pixels,
+        points_cam=points,
+        registered=registered,
+        surface_flipped=flipped,
+    )
+
+
+def frame_summary(result: CtFrameResult) -> dict[str, float | int | bool | None]:
+    """One tidy row of a frame's registration (stable names, see docs/evaluation.md)."""
+    registration = result.registration
+    return {
+        "residual_mm": result.residual_mm,
+        "tre_mm": result.tre_mm,
+        "initial_residual_mm": result.initial_residual_mm,
+        "scale": registration.scale,
+        "scale_change": registration.scale / result.initial.scale - 1.0,
+        "rotation_change_deg": rotation_angle_deg(
+            registration.rotation @ result.initial.rotation.T
+        ),
+        "iterations": registration.iterations,
+        "converged": registration.converged,
+        "rotation_bound_active": registration.rotation_bound_active,
+        "scale_bound_active": registration.scale_bound_active,
+        "translation_bound_active": registration.translation_bound_active,
+        "sigma_mm": float(np.sqrt(registration.sigma2)),
+        "kappa": registration.kappa,
+        "inlier_fraction": registration.inlier_fraction,
+        "surface_flipped": result.surface_flipped,
+    }
+
+
+def write_registered_clouds(
+    path: str | os.PathLike, frames: Sequence[int], results: Sequence[CtFrameResult]
+) -> None:
+    """Write the registered clouds of one video to one ``.npz`` (atomically).
+
+    Arrays: ``frame (F,)``, ``registered (F, N, 3)`` CT mm, ``points_cam (F, N, 3)``,
+    ``pixels (F, N, 2)``, ``inlier (F, N)``, ``ct_from_cam (F, 4, 4)`` (the similarity
+    ``[[s R, t], [0, 1]]``), ``initial_ct_from_cam (F, 4, 4)``, ``residual_mm (F,)``.
+    """
+    path = Path(path)
+    arrays = {
+        "frame": np.asarray(frames, dtype=np.int64),
+        "registered": np.stack([r.registered for r in results]),
+        "points_cam": np.stack([r.points_cam for r in results]),
+        "pixels": np.stack([r.pixels for r in results]),
+        "inlier": np.stack([r.registration.inliers for r in results]),
+        "ct_from_cam": np.stack([r.registration.similarity.matrix() for r in results]),
+        "initial_ct_from_cam": np.stack([r.initial.matrix() for r in results]),
+        "residual_mm": np.array([r.residual_mm for r in results]),
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npz", delete=False) as handle:
+        np.savez_compressed(handle, **arrays)
+    os.replace(handle.name, path)
