@@ -1,0 +1,222 @@
+"""One synthetic subject end to end: anatomy, texture, endoscope, trajectory, video, calibration
+video, landmarks, ground truth and contact sheet (rule ``synthesize``; docs/synthetic.md).
+
+Every random choice comes from a ``numpy.random.Generator(PCG64)`` seeded by
+``SeedSequence([seed, zlib.crc32(subject)])``, one child per part, so the same seed gives
+byte-identical files and changing, e.g., the number of frames keeps the anatomy.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from endodepth.synthetic.anatomy import make_anatomy, write_ply
+from endodepth.synthetic.checkerboard import Board, calibration_video
+from endodepth.synthetic.contact_sheet import contact_sheet
+from endodepth.synthetic.endoscope import make_endoscope
+from endodepth.synthetic.landmarks import evaluation_frames, pick_landmarks
+from endodepth.synthetic.render import Light, Renderer
+from endodepth.synthetic.sensor import Sensor
+from endodepth.synthetic.texture import make_slopes, make_texture
+from endodepth.synthetic.trajectory import make_trajectory
+from endodepth.synthetic.truth import write_camera, write_depth, write_poses
+from endodepth.video import write_video
+
+__all__ = ["OUTPUTS", "SyntheticConfig", "subject_generators", "synthesize_subject"]
+
+log = logging.getLogger(__name__)
+
+OUTPUTS = ("video.mp4", "calibration.mp4", "ct_surface.ply", "landmarks.csv", "contact_sheet.png")
+_PARTS = (
+    "anatomy",
+    "texture",
+    "endoscope",
+    "trajectory",
+    "video_noise",
+    "calibration_poses",
+    "calibration_noise",
+    "landmarks",
+    "relief",
+)
+
+
+@dataclass(frozen=True)
+class SyntheticConfig:
+    """The ``synthetic`` config section (defaults and meaning in config.schema.yaml)."""
+
+    seed: int = 20190101
+    frames: int = 100
+    width: int = 320
+    height: int = 288
+    fps: float = 25.0
+    mean_step_mm: float = 0.15
+    calibration_frames: int = 48
+    landmark_frames: int = 20
+    landmarks_per_frame: int = 4
+    landmark_pixel_noise_px: float = 1.5
+    landmark_surface_noise_mm: float = 0.5
+
+    @classmethod
+    def from_mapping(cls, section: dict) -> SyntheticConfig:
+        """Build from a config mapping; unknown keys are an error naming them."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(section) - known
+        if unknown:
+            raise ValueError(
+                f"unknown keys in config 'synthetic': {sorted(unknown)}; known: {sorted(known)}"
+            )
+        return cls(**section)
+
+
+def subject_generators(seed: int, subject: str) -> dict[str, np.random.Generator]:
+    """One independent ``Generator(PCG64)`` per part, from the base seed and the subject name."""
+    sequence = np.random.SeedSequence([seed, zlib.crc32(subject.encode("utf-8"))])
+    return {
+        part: np.random.Generator(np.random.PCG64(child))
+        for part, child in zip(_PARTS, sequence.spawn(len(_PARTS)), strict=True)
+    }
+
+
+@contextmanager
+def _atomic(path: Path) -> Iterator[Path]:
+    """Yield a temporary sibling of ``path`` (same suffix) and move it onto ``path`` on success."""
+    temporary = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    try:
+        yield temporary
+        os.replace(temporary, path)
+    finally:
+        if temporary.exists():
+            temporary.unlink()
+
+
+class _Progress:
+    """Periodic log lines with rates."""
+
+    def __init__(self, what: str, total: int) -> None:
+        self.what, self.total, self.start = what, total, time.perf_counter()
+
+    def update(self, done: int) -> None:
+        if done % 25 == 0 or done == self.total:
+            elapsed = time.perf_counter() - self.start
+            log.info("%s %d/%d (%.1f frames/s)", self.what, done, self.total, done / elapsed)
+
+
+def synthesize_subject(
+    subject: str, config: SyntheticConfig, board: Board, folder: str | os.PathLike
+) -> dict[str, float]:
+    """Write all files of ``subject`` into ``folder`` (see :data:`OUTPUTS` and ``truth/``).
+
+    Returns the seconds spent per part.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = subject_generators(config.seed, subject)
+    seconds: dict[str, float] = {}
+    clock = time.perf_counter()
+
+    def lap(part: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        seconds[part] = now - clock
+        clock = now
+
+    anatomy = make_anatomy(rng["anatomy"])
+    with _atomic(folder / "ct_surface.ply") as path:
+        write_ply(str(path), anatomy.vertices, anatomy.triangles)
+    log.info(
+        "%s: cavity %.0f mm long, %d triangles", subject, anatomy.length, len(anatomy.triangles)
+    )
+    lap("anatomy")
+    texture = make_texture(rng["texture"], anatomy.length)
+    lap("texture")
+    camera = make_endoscope(rng["endoscope"], config.width, config.height)
+    cam_from_world = make_trajectory(
+        rng["trajectory"], anatomy, config.frames, mean_step_mm=config.mean_step_mm
+    )
+    slopes = make_slopes(rng["relief"], anatomy.length)
+    renderer = Renderer(anatomy, texture, camera, Light(), slopes)
+    lap("setup")
+
+    sensor = Sensor(camera)
+    frames, depth = [], []
+    progress = _Progress(f"{subject}: rendered video frames", config.frames)
+    for index, pose in enumerate(cam_from_world):
+        view = renderer.render(pose)
+        frames.append(sensor.capture(view.radiance, rng["video_noise"]))
+        depth.append(view.depth)
+        progress.update(index + 1)
+    frames = np.stack(frames)
+    lap("render video")
+    with _atomic(folder / "video.mp4") as path:
+        write_video(path, frames, config.fps)
+    lap("encode video")
+
+    cam_from_board, calibration = calibration_video(
+        camera,
+        board,
+        config.calibration_frames,
+        rng["calibration_poses"],
+        rng["calibration_noise"],
+    )
+    with _atomic(folder / "calibration.mp4") as path:
+        write_video(path, calibration, config.fps)
+    lap("calibration video")
+
+    landmarks = pick_landmarks(
+        rng["landmarks"],
+        renderer.scene,
+        camera,
+        cam_from_world,
+        evaluation_frames(config.frames, config.landmark_frames),
+        config.landmarks_per_frame,
+        config.landmark_pixel_noise_px,
+        config.landmark_surface_noise_mm,
+    )
+    with _atomic(folder / "landmarks.csv") as path:
+        landmarks.to_csv(path, index=False, float_format="%.4f")
+    lap("landmarks")
+
+    truth = folder / "truth"
+    staging = folder / ".truth.tmp"
+    staging.mkdir(exist_ok=True)
+    write_camera(staging / "camera.json", camera)
+    write_poses(staging / "poses.parquet", cam_from_world)
+    write_poses(staging / "calibration_poses.parquet", cam_from_board)
+    write_depth(staging / "depth.npz", np.stack(depth))
+    if truth.exists():
+        for leftover in truth.iterdir():
+            leftover.unlink()
+        truth.rmdir()
+    os.replace(staging, truth)
+    lap("truth")
+
+    sheet = contact_sheet(
+        f"{subject}: fx {camera.fx:.1f} px, k1 {camera.distortion[0]:.3f}, "
+        f"{anatomy.length:.0f} mm cavity, {config.frames} frames",
+        camera,
+        frames,
+        np.stack(depth),
+        calibration,
+        landmarks,
+    )
+    with _atomic(folder / "contact_sheet.png") as path:
+        if not cv2.imwrite(str(path), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
+            raise OSError(f"cannot write the contact sheet {path}")
+    lap("contact sheet")
+    log.info(
+        "%s: done in %.1f s (%s)",
+        subject,
+        sum(seconds.values()),
+        ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items()),
+    )
+    return seconds

@@ -1,0 +1,135 @@
+"""The radial-tangential camera model against OpenCV (projectPoints, undistortPoints,
+initUndistortRectifyMap)."""
+
+import cv2
+import numpy as np
+import pytest
+
+from endodepth.camera import (
+    Camera,
+    distort,
+    fov_mask,
+    pixel_rays,
+    project_points,
+    undistort,
+    undistort_pixels,
+    undistortion_map,
+)
+
+CAMERA = Camera(
+    width=320,
+    height=288,
+    fx=160.3,
+    fy=159.1,
+    cx=158.2,
+    cy=141.7,
+    distortion=(-0.31, 0.062, 0.0011, -0.0008, 0.004),
+    fov_centre=(157.0, 143.0),
+    fov_radius=148.0,
+)
+DISTORTION = np.array(CAMERA.distortion)
+
+
+def opencv_project(points_cam: np.ndarray, camera: Camera) -> np.ndarray:
+    uv, _ = cv2.projectPoints(
+        points_cam.reshape(-1, 1, 3),
+        np.zeros(3),
+        np.zeros(3),
+        camera.K,
+        np.array(camera.distortion),
+    )
+    return uv.reshape(-1, 2)
+
+
+def fov_pixels(camera: Camera, step: int = 7) -> np.ndarray:
+    v, u = np.nonzero(fov_mask(camera))
+    return np.stack([u, v], axis=1)[::step].astype(np.float64)
+
+
+def test_distort_matches_opencv_projection():
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-1.3, 1.3, size=(500, 2))
+    points = np.concatenate([xy, np.ones((500, 1))], axis=1)
+    ours = distort(xy, DISTORTION) * [CAMERA.fx, CAMERA.fy] + [CAMERA.cx, CAMERA.cy]
+    np.testing.assert_allclose(ours, opencv_project(points, CAMERA), atol=1e-9)
+
+
+def test_project_points_matches_opencv_with_depth():
+    rng = np.random.default_rng(1)
+    points = rng.uniform([-20, -20, 5], [20, 20, 60], size=(400, 3))
+    uv, z = project_points(points, CAMERA)
+    np.testing.assert_allclose(uv, opencv_project(points, CAMERA), atol=1e-9)
+    np.testing.assert_array_equal(z, points[:, 2])
+
+
+def test_undistort_inverts_distort_over_the_field_of_view():
+    uv = fov_pixels(CAMERA)
+    xy = undistort_pixels(uv, CAMERA)
+    back = distort(xy, DISTORTION) * [CAMERA.fx, CAMERA.fy] + [CAMERA.cx, CAMERA.cy]
+    np.testing.assert_allclose(back, uv, atol=1e-8)
+
+
+def test_undistort_matches_opencv_iterative_undistortion():
+    uv = fov_pixels(CAMERA, step=31)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-14)
+    reference = cv2.undistortPoints(
+        uv.reshape(-1, 1, 2), CAMERA.K, DISTORTION, R=None, P=None, criteria=criteria
+    ).reshape(-1, 2)
+    np.testing.assert_allclose(undistort_pixels(uv, CAMERA), reference, atol=1e-6)
+
+
+def test_undistort_of_zero_distortion_is_identity():
+    xy = np.random.default_rng(2).uniform(-1, 1, (50, 2))
+    np.testing.assert_array_equal(undistort(xy, np.zeros(5)), xy)
+
+
+def test_pixel_rays_project_back_onto_their_pixels():
+    rays = pixel_rays(CAMERA)
+    assert rays.shape == (CAMERA.height, CAMERA.width, 3)
+    np.testing.assert_array_equal(rays[..., 2], 1.0)
+    inside = fov_mask(CAMERA)
+    v, u = np.nonzero(inside)
+    uv = opencv_project(rays[inside] * 7.5, CAMERA)
+    np.testing.assert_allclose(uv, np.stack([u, v], axis=1), atol=1e-6)
+
+
+def test_supersampled_rays_average_to_the_pixel_ray_centre():
+    s = 3
+    rays = pixel_rays(CAMERA, supersampling=s)
+    assert rays.shape == (CAMERA.height * s, CAMERA.width * s, 3)
+    centre = rays[1::s, 1::s]
+    inside = fov_mask(CAMERA)
+    np.testing.assert_allclose(centre[inside], pixel_rays(CAMERA)[inside], atol=1e-12)
+    corner_uv = opencv_project(rays[0::s, 0::s][inside], CAMERA)
+    v, u = np.nonzero(inside)
+    np.testing.assert_allclose(corner_uv, np.stack([u, v], axis=1) - 1.0 / 3.0, atol=1e-6)
+
+
+def test_fov_mask_is_the_circle():
+    mask = fov_mask(CAMERA)
+    assert mask[143, 157] and not mask[0, 0] and not mask[143, 157 + 149]
+    assert abs(mask.sum() - np.pi * 148.0**2) / (np.pi * 148.0**2) < 0.02
+
+
+def test_undistortion_map_matches_opencv():
+    K_new = np.array([[120.0, 0, 160.0], [0, 120.0, 140.0], [0, 0, 1]])
+    map_u, map_v = undistortion_map(CAMERA, K_new, 300, 260)
+    ref_u, ref_v = cv2.initUndistortRectifyMap(
+        CAMERA.K, DISTORTION, None, K_new, (300, 260), cv2.CV_32FC1
+    )
+    np.testing.assert_allclose(map_u, ref_u, atol=2e-3)
+    np.testing.assert_allclose(map_v, ref_v, atol=2e-3)
+
+
+def test_camera_description_round_trip():
+    description = CAMERA.to_dict()
+    assert description["distortion"] == list(CAMERA.distortion)
+    assert Camera.from_dict(description) == CAMERA
+
+
+@pytest.mark.parametrize("k1", [-0.34, -0.22])
+def test_strong_barrel_distortion_is_monotonic(k1):
+    k2 = 0.45 * k1**2 * 1.4
+    radius = np.linspace(0.0, 3.0, 2000)
+    distorted = distort(np.stack([radius, np.zeros_like(radius)], -1), [k1, k2, 0, 0, 0])[:, 0]
+    assert (np.diff(distorted) > 0).all()
