@@ -16,18 +16,21 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pandas as pd
 
-from endodepth.calibration import Calibration
+from endodepth.calibration import Calibration, load_calibration
 from endodepth.camera import distort
 from endodepth.ct_evaluation import CtFrameResult, evaluate_frame, frame_summary
 from endodepth.geometry import invert, pixel_grid
 from endodepth.imlop import ImlopOptions, Surface
 from endodepth.metrics import scaled_depth_errors
 from endodepth.sparse_video import SparseVideo
+from endodepth.synthetic.truth import read_truth
+from endodepth.undistortion import read_undistorted
 
 __all__ = [
     "FRAME_COLUMNS",
@@ -36,6 +39,8 @@ __all__ = [
     "ct_evaluation",
     "dense_truth_evaluation",
     "landmarks_to_training_grid",
+    "load_grid",
+    "load_truth_on_grid",
     "sfm_evaluation",
     "summarise",
     "truth_to_training_grid",
@@ -191,6 +196,20 @@ def dense_truth_evaluation(
             )
             table += rows(name, int(video.frame_index[j]), "dense_truth", scaling, errors)
     return pd.DataFrame(table, columns=FRAME_COLUMNS)
+
+
+def load_grid(calibration: str | Path, undistorted: str | Path, video: SparseVideo) -> Grid:
+    """The grid of ``video`` from the calibrate and undistort stages' files."""
+    return Grid.of_video(load_calibration(calibration), read_undistorted(undistorted).K, video)
+
+
+def load_truth_on_grid(
+    folder: str | Path, grid: Grid, frames: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Synthetic truth of video ``frames``: depth ``(N, H, W)`` mm on the training grid and
+    ``cam_from_world (N, 4, 4)``."""
+    truth = read_truth(folder)
+    return truth_to_training_grid(truth.depth[frames], grid), truth.cam_from_world[frames]
 
 
 def landmarks_to_training_grid(raw_uv: np.ndarray, grid: Grid) -> np.ndarray:

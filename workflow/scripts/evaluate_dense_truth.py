@@ -4,23 +4,15 @@ import logging
 
 import cv2  # noqa: F401  (before anything that may load pycolmap)
 
-from endodepth.calibration import load_calibration
-from endodepth.evaluation import Grid, dense_truth_evaluation, truth_to_training_grid
+from endodepth.evaluation import dense_truth_evaluation, load_grid, load_truth_on_grid
 from endodepth.prediction import load_predictions
 from endodepth.sparse_video import load_sparse_video
-from endodepth.synthetic.truth import read_truth
-from endodepth.undistortion import read_undistorted
 
 logging.basicConfig(filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(message)s")
 predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
-grid = Grid.of_video(
-    load_calibration(snakemake.input.calibration),
-    read_undistorted(snakemake.input.undistorted).K,
-    video,
-)
-truth = read_truth(snakemake.input.truth)
-true_depth = truth_to_training_grid(truth.depth[video.frame_index], grid)
+grid = load_grid(snakemake.input.calibration, snakemake.input.undistorted, video)
+true_depth, _ = load_truth_on_grid(snakemake.input.truth, grid, video.frame_index)
 table = dense_truth_evaluation(
     snakemake.wildcards.video,
     predictions["depth"],

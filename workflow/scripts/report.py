@@ -8,8 +8,7 @@ import numpy as np
 import pandas as pd
 import trimesh
 
-from endodepth.calibration import load_calibration
-from endodepth.evaluation import Grid, truth_to_training_grid
+from endodepth.evaluation import load_grid, load_truth_on_grid
 from endodepth.prediction import load_predictions
 from endodepth.report import (
     FoldFiles,
@@ -20,8 +19,6 @@ from endodepth.report import (
     training_data_tables,
 )
 from endodepth.sparse_video import load_sparse_video
-from endodepth.synthetic.truth import read_truth
-from endodepth.undistortion import read_undistorted
 
 logging.basicConfig(filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(message)s")
 inputs, params = snakemake.input, snakemake.params
@@ -55,13 +52,9 @@ def qualitative_row(patient, video_name, predictions_path, sparse_path, per_fram
         scale = float(predictions["scale"][j])
     true_depth = None
     if f"truth_{patient}" in inputs.keys():
-        grid = Grid.of_video(
-            load_calibration(inputs[f"calibration_{patient}"]),
-            read_undistorted(inputs[f"undistorted_{patient}"]).K,
-            video,
-        )
-        truth = read_truth(inputs[f"truth_{patient}"])
-        true_depth = truth_to_training_grid(truth.depth[video.frame_index[j : j + 1]], grid)[0]
+        grid = load_grid(inputs[f"calibration_{patient}"], inputs[f"undistorted_{patient}"], video)
+        truth_folder = inputs[f"truth_{patient}"]
+        true_depth = load_truth_on_grid(truth_folder, grid, video.frame_index[j : j + 1])[0][0]
     return {
         "title": f"{video_name} frame {video.frame_index[j]}",
         "image": video.images[j],

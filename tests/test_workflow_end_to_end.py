@@ -1,0 +1,115 @@
+"""End-to-end: the whole chain on a tiny synthetic config, from `synthesize` to `report`.
+
+Real components throughout (Open3D rendering, OpenCV calibration, pycolmap SfM, torch training,
+IMLOP registration). Checks eval.csv's contract, that a second run has nothing to do, and that a
+changed evaluation parameter reruns only the evaluation it belongs to.
+"""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+REPOSITORY = Path(__file__).resolve().parents[1]
+SUBJECTS = {"p1": "train", "p2": "train", "p3": "test", "c1": "validation"}
+
+pytestmark = pytest.mark.slow
+
+
+def snakemake(workdir: Path, *arguments: str) -> subprocess.CompletedProcess:
+    command = [sys.executable, "-m", "snakemake", "-s", str(REPOSITORY / "Snakefile")]
+    command += ["--directory", str(workdir), "--configfile", str(workdir / "config/config.yaml")]
+    command += ["--cores", "2", *arguments]
+    return subprocess.run(command, capture_output=True, text=True, cwd=workdir, timeout=1200)
+
+
+def tiny_config() -> dict:
+    config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
+    config["folds"] = {"test": ["p3"], "validation": ["c1"]}
+    config["synthetic"] |= {"frames": 40, "landmark_frames": 3, "calibration_frames": 30}
+    config["sparse_data"] |= {"height": 64, "width": 96}
+    config["model"] |= {"first_channels": 16, "down_layers": [1] * 5, "up_layers": [1] * 5}
+    config["model"]["bottleneck_layers"] = 1
+    config["training"] |= {"epochs": 2, "pairs_per_epoch": 16, "validation_pairs": 8}
+    config["training"] |= {"lambda_2_switch_epoch": 1, "num_workers": 0}
+    config["evaluation"]["ct"]["n_points"] = 500
+    return config
+
+
+def sheet() -> str:
+    columns = ["video", "patient", "camera", "calibration_video", "video_file"]
+    columns += ["ct_surface", "landmarks", "truth"]
+    lines = ["\t".join(columns)]
+    for subject in SUBJECTS:
+        folder = f"results/synthetic/{subject}"
+        files = ["calibration.mp4", "video.mp4", "ct_surface.ply", "landmarks.csv", "truth"]
+        lines.append(
+            "\t".join([subject, subject, f"scope_{subject}"] + [f"{folder}/{f}" for f in files])
+        )
+    return "\n".join(lines) + "\n"
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("end_to_end")
+    (root / "config").mkdir()
+    (root / "workflow").symlink_to(REPOSITORY / "workflow")
+    config = tiny_config() | {"videos": "config/videos.tsv"}
+    (root / "config/config.yaml").write_text(yaml.safe_dump(config))
+    (root / "config/videos.tsv").write_text(sheet())
+    result = snakemake(root, "results/fold_p3/eval.csv", "results/report/report.md")
+    assert result.returncode == 0, result.stderr[-4000:]
+    return root
+
+
+def scheduled_jobs(dry_run: subprocess.CompletedProcess) -> set[str]:
+    """Rule names in the job-stats table of a dry run."""
+    table = dry_run.stdout.split("Job stats:")[-1].split("Reasons:")[0]
+    return {m.group(1) for m in re.finditer(r"^(\w+)\s+\d+$", table, re.MULTILINE)} - {"total"}
+
+
+def test_eval_table_contract(workdir):
+    summary = pd.read_csv(workdir / "results/fold_p3/eval.csv")
+    expected = ["fold", "method", "evaluation", "scaling", "metric", "mean", "std", "median", "n"]
+    assert list(summary.columns) == expected
+    assert set(summary["evaluation"]) == {"sfm", "dense_truth", "ct"}
+    assert set(summary["fold"]) == {"fold_p3"}
+    metrics = set(summary["metric"])
+    assert {"abs_rel", "delta_1.25", "delta_1.5625", "delta_1.953125", "residual_mm"} <= metrics
+    assert {"rmse_mm", "tre_mm"} <= metrics
+    sfm = summary[(summary["evaluation"] == "sfm") & (summary["metric"] == "abs_rel")]
+    assert sfm["n"].min() > 20 and sfm["mean"].between(0, 10).all()
+    residual = summary[summary["metric"] == "residual_mm"]
+    assert residual["n"].item() >= 2 and 0 < residual["mean"].item() < 10
+    per_frame = pd.read_parquet(workdir / "results/fold_p3/eval_per_frame.parquet")
+    assert {"fold", "video", "frame", "evaluation", "scaling", "metric", "value"} <= set(per_frame)
+
+
+def test_report_and_logs(workdir):
+    report = workdir / "results/report"
+    for name in ["report.md", "ct_residuals.png", "qualitative.png", "training_curves.png"]:
+        assert (report / name).stat().st_size > 0
+    assert "abs_rel" in (report / "report.md").read_text()
+    assert (workdir / "logs/train/p3.log").is_file()
+    assert (workdir / "benchmarks/sfm/p3.tsv").is_file()
+
+
+def test_second_run_has_nothing_to_do(workdir):
+    dry = snakemake(workdir, "-n", "results/fold_p3/eval.csv", "results/report/report.md")
+    assert dry.returncode == 0, dry.stderr[-2000:]
+    assert "Nothing to be done" in dry.stdout + dry.stderr
+
+
+def test_changed_evaluation_parameter_reruns_only_that_evaluation(workdir):
+    config = yaml.safe_load((workdir / "config/config.yaml").read_text())
+    config["evaluation"]["ct"]["n_points"] = 400
+    changed = workdir / "config/changed.yaml"
+    changed.write_text(yaml.safe_dump(config))
+    command = ["-n", "--configfile", str(changed), "results/fold_p3/eval.csv"]
+    dry = snakemake(workdir, *command, "results/report/report.md")
+    assert dry.returncode == 0, dry.stderr[-2000:]
+    assert scheduled_jobs(dry) == {"evaluate_ct", "evaluate", "report"}
