@@ -1,0 +1,140 @@
+"""Benchmark of the full training step: pairs per second and the share of time waiting for data.
+
+    python benchmarks/training_step.py                      # default and paper config
+    python benchmarks/training_step.py --configs config/config.yaml --steps 20
+
+For each config it builds the fold's training data loader (DataLoader workers as configured),
+the network, layers, losses and optimizer exactly as training does, runs ``--warmup`` steps,
+then times ``--steps`` steps of the training loop (fetch batch, forward both frames, losses,
+backward, clipping, SGD step). Data: the fold's sparse folders (``results/videos/{video}/sparse``)
+when they exist at the config's resolution, otherwise generated videos of that resolution
+(tests/surface_scene.py). Prints one TSV row per config.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import torch
+import yaml
+
+from endodepth.model import FCDenseNet, ModelConfig, parameter_count
+from endodepth.pairs import EpochSampler, PairDataset, make_loader
+from endodepth.sparse_video import SparseVideo, load_sparse_video
+from endodepth.training import (
+    SiameseLoss,
+    TrainingOptions,
+    make_optimizer,
+    resolve_autocast,
+    resolve_device,
+    training_step,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def fold_videos(config: dict) -> tuple[list[SparseVideo], str]:
+    """The first fold's training videos at the config's resolution, and where they came from."""
+    height, width = config["sparse_data"]["height"], config["sparse_data"]["width"]
+    sheet = pd.read_csv(ROOT / config["videos"], sep="\t", dtype=str)
+    held_out = [config["folds"]["test"][0], *config["folds"]["validation"]]
+    names = sheet.loc[~sheet["patient"].isin(held_out), "video"]
+    folders = [ROOT / "results" / "videos" / name / "sparse" for name in names]
+    if all(f.is_dir() for f in folders):
+        videos = [load_sparse_video(f) for f in folders]
+        if all((v.height, v.width) == (height, width) for v in videos):
+            return videos, "results/videos/*/sparse"
+    sys.path.insert(0, str(ROOT / "tests"))
+    from surface_scene import make_video, surface_mesh
+
+    scene = surface_mesh()
+    videos = [
+        make_video(100, height, width, n_points=4000, seed=i, scene=scene)[0]
+        for i in range(len(folders))
+    ]
+    return videos, f"generated {height}x{width}"
+
+
+def benchmark(config_path: Path, steps: int, warmup: int) -> dict:
+    config = yaml.safe_load(config_path.read_text())
+    options = TrainingOptions.from_dict(config["training"])
+    model_config = ModelConfig.from_dict(config["model"])
+    videos, source = fold_videos(config)
+    dataset = PairDataset(
+        videos, options.frame_interval, options.min_points, options.seed, options.augment
+    )
+    device = resolve_device(options.device)
+    torch.manual_seed(options.seed)
+    model = FCDenseNet(model_config).to(device)
+    if options.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    siamese = SiameseLoss(model, options).train()
+    optimizer, scheduler = make_optimizer(model, options)
+    dtype = resolve_autocast(options.autocast, device)
+    scaler = torch.amp.GradScaler(device.type, enabled=dtype == torch.float16)
+    sampler = EpochSampler((steps + warmup) * options.batch_size)
+    loader = make_loader(
+        dataset, sampler, options.batch_size, options.num_workers, device.type == "cuda"
+    )
+    wait, step_times = [], []
+    batches = iter(loader)
+    for step in range(steps + warmup):
+        start = time.perf_counter()
+        batch = next(batches)
+        fetched = time.perf_counter()
+        batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+        training_step(siamese, batch, optimizer, scaler, options, options.lambda_2_before)
+        scheduler.step()
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        if step >= warmup:
+            wait.append(fetched - start)
+            step_times.append(time.perf_counter() - start)
+    total = sum(step_times)
+    return {
+        "config": str(config_path.relative_to(ROOT)),
+        "data": source,
+        "device": str(device),
+        "autocast": str(dtype).removeprefix("torch.") if dtype else "off",
+        "threads": torch.get_num_threads(),
+        "parameters": parameter_count(model),
+        "batch_size": options.batch_size,
+        "steps": steps,
+        "seconds_per_step": total / steps,
+        "pairs_per_s": steps * options.batch_size / total,
+        "data_wait_share": sum(wait) / total,
+        "max_wait_s": max(wait),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--configs",
+        nargs="+",
+        type=Path,
+        default=[ROOT / "config" / "config.yaml", ROOT / "config" / "paper.yaml"],
+    )
+    parser.add_argument("--steps", type=int, default=10, help="timed steps per config")
+    parser.add_argument("--paper-steps", type=int, default=2, help="timed steps for paper.yaml")
+    parser.add_argument("--warmup", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    rows = []
+    for path in args.configs:
+        path = path.resolve()
+        steps = args.paper_steps if path.name == "paper.yaml" else args.steps
+        rows.append(benchmark(path, steps, args.warmup))
+        print(pd.DataFrame(rows[-1:]).to_csv(sep="\t", index=False, header=len(rows) == 1), end="")
+    slow = [row["config"] for row in rows if row["data_wait_share"] >= 0.1]
+    if slow:
+        sys.exit(f"data waiting is 10 % or more of the step for {slow}: raise num_workers")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,154 @@
+"""Training loop: reproducible, resumable, skips non-finite steps, writes loadable outputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from surface_scene import make_video, surface_mesh
+
+from endodepth.model import ModelConfig, load_model
+from endodepth.sparse_video import save_sparse_video
+from endodepth.training import TrainingOptions, TrainingOutputs, train
+
+MODEL = ModelConfig(
+    first_channels=8, growth=4, down_layers=(2, 2, 2), bottleneck_layers=2, up_layers=(2, 2, 2)
+)
+OPTIONS = TrainingOptions(
+    epochs=2,
+    pairs_per_epoch=8,
+    validation_pairs=4,
+    batch_size=4,
+    frame_interval=(2, 6),
+    lambda_2_switch_epoch=1,
+    lr_half_cycle_steps=2,
+    device="cpu",
+    autocast="off",
+    num_workers=0,
+    seed=11,
+)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """Tiny models: one thread is faster, and immune to a busy second core."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sparse")
+    scene = surface_mesh()
+    paths = []
+    for i, name in enumerate(["train_a", "train_b", "validation"]):
+        video, _ = make_video(n_frames=12, height=32, width=40, n_points=800, seed=i, scene=scene)
+        save_sparse_video(root / name, video)
+        paths.append(root / name)
+    return paths
+
+
+def run(folders, folder, options=OPTIONS) -> pd.DataFrame:
+    return train(options, MODEL, folders[:2], folders[2:], TrainingOutputs.in_folder(folder))
+
+
+def weights(folder) -> dict[str, torch.Tensor]:
+    return torch.load(folder / "checkpoints" / "last.pt", weights_only=True)["state_dict"]
+
+
+def assert_same_weights(a, b) -> None:
+    assert a.keys() == b.keys()
+    for name in a:
+        assert torch.equal(a[name], b[name]), name
+
+
+def test_training_writes_outputs_and_is_reproducible(folders, tmp_path) -> None:
+    history = run(folders, tmp_path / "a")
+    run(folders, tmp_path / "b")
+    assert_same_weights(weights(tmp_path / "a"), weights(tmp_path / "b"))
+    assert list(history["epoch"]) == [0, 1]
+    assert list(history["lambda_2"]) == [0.1, 5.0]
+    assert np.isfinite(history[["train_loss", "val_loss", "val_sfl", "val_dcl"]]).all().all()
+    curves = pd.read_csv(tmp_path / "a" / "training_curves.csv")
+    pd.testing.assert_frame_equal(curves, history, check_dtype=False)
+    assert (tmp_path / "a" / "training_curves.png").stat().st_size > 1000
+    best = torch.load(tmp_path / "a" / "model.pt", weights_only=True)
+    assert best["val_loss"] == pytest.approx(history["val_loss"].min())
+    model = load_model(tmp_path / "a" / "model.pt")
+    assert model(torch.zeros(1, 3, 32, 40)).shape == (1, 1, 32, 40)
+
+
+def test_resumed_training_equals_an_uninterrupted_one(folders, tmp_path) -> None:
+    run(folders, tmp_path / "full")
+    first = run(
+        folders, tmp_path / "resumed", OPTIONS.__class__(**{**OPTIONS.__dict__, "epochs": 1})
+    )
+    assert list(first["epoch"]) == [0]
+    history = run(folders, tmp_path / "resumed")
+    assert list(history["epoch"]) == [0, 1]
+    assert_same_weights(weights(tmp_path / "full"), weights(tmp_path / "resumed"))
+    full = pd.read_csv(tmp_path / "full" / "training_curves.csv")
+    columns = ["train_loss", "val_loss", "lr", "lambda_2"]
+    pd.testing.assert_frame_equal(history[columns], full[columns])
+
+
+def test_outputs_deleted_after_a_kill_are_restored(folders, tmp_path) -> None:
+    run(folders, tmp_path / "k")
+    best = torch.load(tmp_path / "k" / "model.pt", weights_only=True)
+    for name in ["model.pt", "training_curves.csv", "training_curves.png"]:
+        (tmp_path / "k" / name).unlink()
+    history = run(folders, tmp_path / "k")
+    assert list(history["epoch"]) == [0, 1]
+    restored = torch.load(tmp_path / "k" / "model.pt", weights_only=True)
+    assert restored["epoch"] == best["epoch"]
+    assert_same_weights(restored["state_dict"], best["state_dict"])
+    assert (tmp_path / "k" / "training_curves.png").is_file()
+
+
+def test_changed_options_do_not_resume(folders, tmp_path) -> None:
+    run(folders, tmp_path / "x")
+    other = OPTIONS.__class__(**{**OPTIONS.__dict__, "lr_max": 2e-3})
+    history = run(folders, tmp_path / "x", other)
+    assert list(history["epoch"]) == [0, 1]
+
+
+def test_non_finite_loss_skips_the_step(folders, tmp_path) -> None:
+    from endodepth.sparse_video import load_sparse_video
+
+    video = load_sparse_video(folders[0])
+    poses = video.cam_from_world.copy()
+    poses[:, 0, 3] = np.nan
+    broken = tmp_path / "broken"
+    save_sparse_video(broken, video.__class__(**{**video.__dict__, "cam_from_world": poses}))
+    options = OPTIONS.__class__(**{**OPTIONS.__dict__, "epochs": 1})
+    out = TrainingOutputs.in_folder(tmp_path / "out")
+    history = train(options, MODEL, [broken], folders[2:], out)
+    assert history["skipped_steps"].iloc[0] == 2
+    torch.manual_seed(OPTIONS.seed)
+    from endodepth.model import FCDenseNet
+
+    initial = FCDenseNet(MODEL).state_dict()
+    trained = weights(tmp_path / "out")
+    for name, value in initial.items():
+        if "running" not in name and "num_batches" not in name:
+            assert torch.equal(value, trained[name]), name
+
+
+def test_schema_defaults_are_the_dataclass_defaults() -> None:
+    from pathlib import Path
+
+    import yaml
+
+    schema = yaml.safe_load(
+        (Path(__file__).parents[1] / "workflow/schemas/config.schema.yaml").read_text()
+    )["properties"]
+    for section, defaults in [
+        ("training", TrainingOptions().to_dict()),
+        ("model", ModelConfig().to_dict()),
+    ]:
+        properties = schema[section]["properties"]
+        assert set(properties) == set(defaults)
+        assert {k: p["default"] for k, p in properties.items()} == defaults

@@ -1,0 +1,33 @@
+"""Rule train: Siamese training of one fold, resuming from its last checkpoint."""
+
+import logging
+from pathlib import Path
+
+import torch
+
+from endodepth.model import ModelConfig
+from endodepth.training import TrainingOptions, TrainingOutputs, train
+
+logging.basicConfig(
+    filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(name)s %(message)s"
+)
+try:
+    torch.set_num_threads(snakemake.threads)
+    fold = Path(snakemake.output.model).parent
+    outputs = TrainingOutputs(
+        model=Path(snakemake.output.model),
+        curves_csv=Path(snakemake.output.curves_csv),
+        curves_png=Path(snakemake.output.curves_png),
+        checkpoint=fold / "checkpoints" / "last.pt",
+        best_checkpoint=fold / "checkpoints" / "best.pt",
+    )
+    train(
+        TrainingOptions.from_dict(snakemake.params.training),
+        ModelConfig.from_dict(snakemake.params.model),
+        snakemake.input.training,
+        snakemake.input.validation,
+        outputs,
+    )
+except Exception:
+    logging.exception("training of fold %s failed", snakemake.wildcards.patient)
+    raise
