@@ -1,0 +1,126 @@
+"""Removal of extreme outliers from the sparse SfM cloud (paper, "Data Preprocessing").
+
+Two filters, each giving a per-point inlier flag, combined by logical AND:
+
+- ``statistical`` (default): Open3D's statistical outlier removal, a point is an outlier when its
+  mean distance to its ``neighbours`` nearest points exceeds the cloud's mean of that distance by
+  more than ``std_ratio`` standard deviations.
+- ``photometric`` (the authors' released code): with a light at the camera, the brightness of a
+  surface point falls with the square of its depth, so ``a = z^2 V`` (``V``: HSV value of the
+  bilateral-filtered frame at the point) is roughly constant within a frame. Per frame the
+  window of ``a`` around its histogram mode holding ``keep_fraction`` of the frame's points
+  marks the others as flagged; a point is an outlier when flagged in at least half of the
+  frames that see it.
+
+Points are never dropped here: the table keeps every point with its flags.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+import open3d as o3d
+import pandas as pd
+
+from endodepth.geometry import transform
+from endodepth.sfm import SfmModel
+
+__all__ = ["filter_points", "mode_window", "photometric_inliers", "statistical_inliers"]
+
+
+def statistical_inliers(
+    xyz: np.ndarray, neighbours: int = 20, std_ratio: float = 2.0
+) -> np.ndarray:
+    """Inlier flags ``(N,)`` bool of ``xyz: (N, 3)`` by Open3D's statistical outlier removal."""
+    if len(xyz) <= neighbours:
+        return np.ones(len(xyz), dtype=bool)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(xyz, np.float64)))
+    _, kept = cloud.remove_statistical_outlier(nb_neighbors=neighbours, std_ratio=std_ratio)
+    inliers = np.zeros(len(xyz), dtype=bool)
+    inliers[np.asarray(kept, dtype=np.int64)] = True
+    return inliers
+
+
+def mode_window(values: np.ndarray, keep_fraction: float = 0.99, bins: int = 100) -> np.ndarray:
+    """Flags ``(N,)`` bool of ``values: (N,)`` inside the histogram window grown around the mode.
+
+    Starting at the fullest bin, the window takes the fuller of its two neighbouring bins until it
+    holds at least ``keep_fraction`` of the values.
+    """
+    if len(values) == 0:
+        return np.zeros(0, dtype=bool)
+    counts, edges = np.histogram(values, bins=bins)
+    low = high = int(np.argmax(counts))
+    held, needed = counts[low], keep_fraction * len(values)
+    while held < needed:
+        left = counts[low - 1] if low > 0 else -1
+        right = counts[high + 1] if high < bins - 1 else -1
+        if left >= right:
+            low -= 1
+            held += left
+        else:
+            high += 1
+            held += right
+    return (values >= edges[low]) & (values <= edges[high + 1])
+
+
+def photometric_inliers(
+    model: SfmModel,
+    read_image: Callable[[str], np.ndarray],
+    keep_fraction: float = 0.99,
+    bins: int = 100,
+) -> np.ndarray:
+    """Inlier flags ``(P,)`` bool of ``model.points`` by the inverse-square photometric test.
+
+    ``read_image(name)`` returns the undistorted frame ``(H, W, 3)`` uint8 RGB of an image name.
+    """
+    xyz = model.points[["x", "y", "z"]].to_numpy(np.float64)
+    row = pd.Series(np.arange(len(xyz)), index=model.points["point"].to_numpy())
+    flagged = np.zeros(len(xyz), dtype=np.int64)
+    seen = np.zeros(len(xyz), dtype=np.int64)
+    for frame_pos, observed in model.observations.groupby("frame_pos"):
+        image = read_image(model.image_names[frame_pos])
+        value = cv2.cvtColor(cv2.bilateralFilter(image, 5, 50, 5), cv2.COLOR_RGB2HSV)[..., 2]
+        rows = row.loc[observed["point"].to_numpy()].to_numpy()
+        depth = transform(model.cam_from_world[frame_pos], xyz[rows])[:, 2]
+        u = np.clip(np.rint(observed["u"].to_numpy()).astype(int), 0, model.width - 1)
+        v = np.clip(np.rint(observed["v"].to_numpy()).astype(int), 0, model.height - 1)
+        brightness = depth**2 * value[v, u].astype(np.float64)
+        flagged[rows] += ~mode_window(brightness, keep_fraction, bins)
+        seen[rows] += 1
+    return flagged * 2 < np.maximum(seen, 1)
+
+
+def filter_points(
+    model: SfmModel,
+    methods: list[str],
+    read_image: Callable[[str], np.ndarray] | None = None,
+    neighbours: int = 20,
+    std_ratio: float = 2.0,
+    keep_fraction: float = 0.99,
+) -> pd.DataFrame:
+    """The points table of ``model`` with one inlier flag per filter and their AND ``inlier``.
+
+    Columns: ``point, x, y, z, track_length, error_px, inlier_statistical, inlier_photometric,
+    inlier``; a filter not in ``methods`` flags every point as an inlier.
+    """
+    unknown = sorted(set(methods) - {"statistical", "photometric"})
+    if unknown:
+        raise ValueError(f"unknown point filters {unknown}; use 'statistical' and/or 'photometric'")
+    points = model.points.copy()
+    xyz = points[["x", "y", "z"]].to_numpy(np.float64)
+    points["inlier_statistical"] = (
+        statistical_inliers(xyz, neighbours, std_ratio)
+        if "statistical" in methods
+        else np.ones(len(points), dtype=bool)
+    )
+    if "photometric" in methods:
+        if read_image is None:
+            raise ValueError("the photometric filter needs the undistorted frames (read_image)")
+        points["inlier_photometric"] = photometric_inliers(model, read_image, keep_fraction)
+    else:
+        points["inlier_photometric"] = np.ones(len(points), dtype=bool)
+    points["inlier"] = points["inlier_statistical"] & points["inlier_photometric"]
+    return points

@@ -1,0 +1,404 @@
+"""Structure from motion of an undistorted video with COLMAP through pycolmap (paper, "Data
+Preprocessing").
+
+SIFT features inside the field-of-view mask, sequential matching, incremental mapping with one
+PINHOLE camera fixed to the calibration (no refinement of focal length, principal point or extra
+parameters). COLMAP puts pixel centres at +0.5, the library at 0 (OpenCV): the conversion happens
+only here, in :func:`colmap_camera_params` and :func:`read_model`.
+
+Monocular forward motion occasionally drifts in scale. A drifted model shows as a higher mean
+reprojection error, shorter tracks or fewer registered frames, so each model is checked against
+GT-free limits (:func:`quality_problems`) and mapping is retried with another seed, a bounded
+number of times; the best attempt is kept.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pycolmap
+from PIL import Image
+from scipy.ndimage import binary_erosion
+
+from endodepth.geometry import make_pose
+
+__all__ = [
+    "COLMAP_PIXEL_OFFSET",
+    "SfmError",
+    "SfmModel",
+    "SfmOptions",
+    "colmap_camera_params",
+    "feature_mask",
+    "model_quality",
+    "quality_problems",
+    "read_model",
+    "reconstruct",
+]
+
+log = logging.getLogger(__name__)
+
+COLMAP_PIXEL_OFFSET = 0.5
+"""COLMAP pixel = OpenCV pixel + 0.5 (COLMAP's top-left pixel centre is at (0.5, 0.5))."""
+
+
+class SfmError(RuntimeError):
+    """SfM could not reconstruct the video well enough."""
+
+
+@dataclass(frozen=True)
+class SfmOptions:
+    """Settings of :func:`reconstruct` (config section ``sfm``, see the schema)."""
+
+    peak_threshold: float = 0.004
+    max_num_features: int = 4096
+    first_octave: int = -1
+    overlap: int = 10
+    quadratic_overlap: bool = True
+    min_num_matches: int = 15
+    mask_margin_px: int = 5
+    seed: int = 0
+    attempts: int = 3
+    min_registered_fraction: float = 0.95
+    max_reprojection_error_px: float = 1.0
+    min_mean_track_length: float = 4.0
+    max_step_ratio: float = 10.0
+    fail_registered_fraction: float = 0.5
+
+
+@dataclass(frozen=True)
+class SfmModel:
+    """A COLMAP model in the library's conventions, its images sorted by frame index.
+
+    Attributes:
+        frame_index: ``(N,)`` int64 video frame index of each registered image.
+        image_names: the N image names.
+        cam_from_world: ``(N, 4, 4)`` float64 world-to-camera poses.
+        K: ``(3, 3)`` pinhole matrix, OpenCV pixels.
+        width, height: image size.
+        points: table ``point, x, y, z, track_length, error_px`` (track_length: registered frames
+            observing the point).
+        observations: table ``frame_pos, point, u, v``: the SfM visibility, with the measured
+            keypoint position in OpenCV pixels.
+    """
+
+    frame_index: np.ndarray
+    image_names: list[str]
+    cam_from_world: np.ndarray
+    K: np.ndarray
+    width: int
+    height: int
+    points: pd.DataFrame
+    observations: pd.DataFrame
+
+
+def colmap_camera_params(K: np.ndarray) -> list[float]:
+    """COLMAP PINHOLE parameters ``fx, fy, cx, cy`` of an OpenCV ``K: (3, 3)``."""
+    return [
+        float(K[0, 0]),
+        float(K[1, 1]),
+        float(K[0, 2]) + COLMAP_PIXEL_OFFSET,
+        float(K[1, 2]) + COLMAP_PIXEL_OFFSET,
+    ]
+
+
+def feature_mask(mask_path: Path, margin_px: int, output_path: Path) -> None:
+    """Write the field-of-view mask of ``mask_path`` eroded by ``margin_px`` to ``output_path``.
+
+    Keypoints then lie at least ``margin_px`` inside the mask and the image (where the view
+    touches the image edge), so that reprojections of the points, off by their reprojection
+    error (COLMAP keeps up to 4 px), stay inside both. PIL and scipy, not cv2: cv2 must not be
+    imported after pycolmap.
+    """
+    valid = np.asarray(Image.open(mask_path).convert("L")) > 127
+    if margin_px > 0:
+        disc = np.hypot(*np.mgrid[-margin_px : margin_px + 1, -margin_px : margin_px + 1])
+        valid = binary_erosion(valid, structure=disc <= margin_px, border_value=0)
+    Image.fromarray(valid.astype(np.uint8) * 255).save(output_path)
+
+
+def _extract_and_match(
+    database: Path,
+    image_folder: Path,
+    image_names: list[str],
+    mask_path: Path,
+    K: np.ndarray,
+    options: SfmOptions,
+    threads: int,
+) -> None:
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "PINHOLE"
+    reader.camera_params = ",".join(f"{p:.10g}" for p in colmap_camera_params(K))
+    reader.camera_mask_path = str(mask_path)
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = threads
+    extraction.sift.peak_threshold = options.peak_threshold
+    extraction.sift.max_num_features = options.max_num_features
+    extraction.sift.first_octave = options.first_octave
+    pycolmap.extract_features(
+        database,
+        image_folder,
+        image_names=image_names,
+        camera_mode=pycolmap.CameraMode.SINGLE,
+        reader_options=reader,
+        extraction_options=extraction,
+        device=pycolmap.Device.cpu,
+    )
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = threads
+    pairing = pycolmap.SequentialPairingOptions()
+    pairing.overlap = options.overlap
+    pairing.quadratic_overlap = options.quadratic_overlap
+    pycolmap.match_sequential(
+        database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
+    )
+
+
+def _mapping_options(options: SfmOptions, seed: int, threads: int):
+    mapping = pycolmap.IncrementalPipelineOptions()
+    mapping.num_threads = threads
+    mapping.random_seed = seed
+    mapping.min_num_matches = options.min_num_matches
+    mapping.ba_refine_focal_length = False
+    mapping.ba_refine_principal_point = False
+    mapping.ba_refine_extra_params = False
+    mapping.mapper.abs_pose_refine_focal_length = False
+    mapping.mapper.abs_pose_refine_extra_params = False
+    mapping.extract_colors = False
+    return mapping
+
+
+def max_step_ratio(reconstruction: pycolmap.Reconstruction) -> float:
+    """Longest camera step between consecutive registered frames over the median step.
+
+    A mis-registered frame shows as a jump of the camera far beyond the smooth motion of a video.
+    """
+    images = sorted(
+        (reconstruction.image(i) for i in reconstruction.reg_image_ids()),
+        key=lambda image: int(Path(image.name).stem),
+    )
+    if len(images) < 3:
+        return 0.0
+    centres = np.array([image.projection_center() for image in images])
+    steps = np.linalg.norm(np.diff(centres, axis=0), axis=1)
+    return float(steps.max() / max(np.median(steps), 1e-12))
+
+
+def model_quality(reconstruction: pycolmap.Reconstruction, frames: int) -> dict:
+    """GT-free quality figures of a model of a video with ``frames`` frames."""
+    registered = reconstruction.num_reg_images()
+    points = reconstruction.num_points3D()
+    return {
+        "frames": frames,
+        "registered": registered,
+        "registered_fraction": registered / max(frames, 1),
+        "points": points,
+        "mean_track_length": reconstruction.compute_mean_track_length() if points else 0.0,
+        "mean_reprojection_error_px": (
+            reconstruction.compute_mean_reprojection_error() if points else float("inf")
+        ),
+        "max_step_ratio": max_step_ratio(reconstruction),
+    }
+
+
+def quality_problems(quality: dict, options: SfmOptions) -> list[str]:
+    """Reasons a model looks bad (empty when it passes the GT-free checks)."""
+    problems = []
+    if quality["registered_fraction"] < options.min_registered_fraction:
+        problems.append(
+            f"registered {quality['registered']}/{quality['frames']} frames "
+            f"(< {options.min_registered_fraction:.0%})"
+        )
+    if quality["mean_reprojection_error_px"] > options.max_reprojection_error_px:
+        problems.append(
+            f"mean reprojection error {quality['mean_reprojection_error_px']:.2f} px "
+            f"(> {options.max_reprojection_error_px})"
+        )
+    if quality["mean_track_length"] < options.min_mean_track_length:
+        problems.append(
+            f"mean track length {quality['mean_track_length']:.2f} "
+            f"(< {options.min_mean_track_length})"
+        )
+    if quality["max_step_ratio"] > options.max_step_ratio:
+        problems.append(
+            f"a camera jumps {quality['max_step_ratio']:.1f} times the median step "
+            f"(> {options.max_step_ratio})"
+        )
+    return problems
+
+
+def _score(quality: dict) -> tuple:
+    """Order of preference of attempts: passing the checks, more frames, then longer tracks,
+    then lower error."""
+    return (
+        quality["problems"] == "",
+        quality["registered"],
+        round(quality["mean_track_length"], 1),
+        -quality["mean_reprojection_error_px"],
+    )
+
+
+def reconstruct(
+    image_folder: str | Path,
+    image_names: list[str],
+    mask_path: str | Path,
+    K: np.ndarray,
+    output_folder: str | Path,
+    options: SfmOptions = SfmOptions(),
+    threads: int = 1,
+    source: str = "video",
+) -> pd.DataFrame:
+    """Reconstruct the undistorted frames ``image_names`` of ``image_folder`` into a COLMAP model.
+
+    ``K: (3, 3)`` is the fixed pinhole camera (OpenCV pixels), ``mask_path`` the field-of-view
+    mask (255 = valid), eroded by ``mask_margin_px`` for the features (:func:`feature_mask`).
+    The largest model of the best attempt is written to ``output_folder`` (COLMAP binary
+    format; written to a temporary sibling, then renamed). Returns the quality table, one row
+    per attempt (``seed``, the figures of :func:`model_quality`, ``problems``, ``chosen``).
+    Raises :class:`SfmError` naming
+    ``source`` when the best attempt registers fewer than ``fail_registered_fraction`` frames.
+    """
+    output_folder = Path(output_folder)
+    if output_folder.exists():
+        raise FileExistsError(f"{output_folder} exists already; remove it to reconstruct again")
+    output_folder.parent.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+    best, best_attempt = None, -1
+    with tempfile.TemporaryDirectory(prefix="sfm-", dir=output_folder.parent) as work:
+        database = Path(work) / "database.db"
+        start = time.perf_counter()
+        mask = Path(work) / "feature_mask.png"
+        feature_mask(Path(mask_path), options.mask_margin_px, mask)
+        _extract_and_match(database, Path(image_folder), image_names, mask, K, options, threads)
+        log.info("%s: features and matches in %.1f s", source, time.perf_counter() - start)
+        for attempt in range(options.attempts):
+            seed = options.seed + attempt
+            start = time.perf_counter()
+            models = pycolmap.incremental_mapping(
+                database,
+                image_folder,
+                Path(work) / f"attempt{attempt}",
+                options=_mapping_options(options, seed, threads),
+            )
+            largest = max(models.values(), key=lambda m: m.num_reg_images(), default=None)
+            quality = model_quality(largest or pycolmap.Reconstruction(), len(image_names))
+            problems = quality_problems(quality, options)
+            log.info(
+                "%s: attempt %d (seed %d) in %.1f s: %d models, %s; %s",
+                source,
+                attempt,
+                seed,
+                time.perf_counter() - start,
+                len(models),
+                ", ".join(f"{k} {v:.3g}" for k, v in quality.items()),
+                "; ".join(problems) or "accepted",
+            )
+            rows.append(
+                {"attempt": attempt, "seed": seed, **quality, "problems": "; ".join(problems)}
+            )
+            if largest is not None and (
+                best is None or _score(rows[-1]) > _score(rows[best_attempt])
+            ):
+                best, best_attempt = largest, attempt
+            if not problems:
+                break
+    table = pd.DataFrame(rows)
+    table["chosen"] = table["attempt"] == best_attempt
+    if best is None or rows[best_attempt]["registered_fraction"] < options.fail_registered_fraction:
+        registered = 0 if best is None else rows[best_attempt]["registered"]
+        raise SfmError(
+            f"{source}: SfM registered {registered} of {len(image_names)} frames in "
+            f"{options.attempts} attempts, at least {options.fail_registered_fraction:.0%} are "
+            "needed; the video may lack texture or overlap between frames (try a smaller "
+            "sfm.peak_threshold, a larger sfm.overlap, or a denser frame step)"
+        )
+    partial = output_folder.with_name(output_folder.name + ".tmp")
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir()
+    best.write(partial)
+    partial.rename(output_folder)
+    return table
+
+
+def read_model(folder: str | Path) -> SfmModel:
+    """Read a COLMAP model folder written by :func:`reconstruct` into library conventions.
+
+    Image names must be ``<frame index>.png``; keypoints are shifted by -0.5 px to OpenCV pixels.
+    """
+    folder = Path(folder)
+    if not (folder / "cameras.bin").is_file() and not (folder / "cameras.txt").is_file():
+        raise FileNotFoundError(f"{folder} holds no COLMAP model; rerun the sfm stage")
+    reconstruction = pycolmap.Reconstruction(folder)
+    cameras = list(reconstruction.cameras.values())
+    if len(cameras) != 1 or cameras[0].model.name != "PINHOLE":
+        raise ValueError(f"{folder}: expected one PINHOLE camera, got {len(cameras)} cameras")
+    camera = cameras[0]
+    fx, fy, cx, cy = camera.params
+    K = np.array(
+        [
+            [fx, 0.0, cx - COLMAP_PIXEL_OFFSET],
+            [0.0, fy, cy - COLMAP_PIXEL_OFFSET],
+            [0.0, 0.0, 1.0],
+        ]
+    )
+    images = sorted(
+        (reconstruction.image(i) for i in reconstruction.reg_image_ids()),
+        key=lambda image: int(Path(image.name).stem),
+    )
+    cam_from_world = np.stack(
+        [make_pose(*_rotation_translation(image.cam_from_world())) for image in images]
+    )
+    frame_pos, point, uv = [], [], []
+    for j, image in enumerate(images):
+        observed = image.get_observation_points2D()
+        frame_pos.append(np.full(len(observed), j, dtype=np.int64))
+        point.append(np.array([p.point3D_id for p in observed], dtype=np.int64))
+        uv.append(np.array([p.xy for p in observed], dtype=np.float64).reshape(-1, 2))
+    uv_all = np.concatenate(uv) - COLMAP_PIXEL_OFFSET
+    observations = (
+        pd.DataFrame(
+            {
+                "frame_pos": np.concatenate(frame_pos),
+                "point": np.concatenate(point),
+                "u": uv_all[:, 0],
+                "v": uv_all[:, 1],
+            }
+        )
+        .drop_duplicates(["frame_pos", "point"])
+        .sort_values(["frame_pos", "point"], ignore_index=True)
+    )
+    point_ids = np.fromiter(reconstruction.points3D.keys(), dtype=np.int64)
+    values = list(reconstruction.points3D.values())
+    xyz = np.array([p.xyz for p in values], dtype=np.float64).reshape(-1, 3)
+    track = observations.groupby("point").size().reindex(point_ids, fill_value=0)
+    points = pd.DataFrame(
+        {
+            "point": point_ids,
+            "x": xyz[:, 0],
+            "y": xyz[:, 1],
+            "z": xyz[:, 2],
+            "track_length": track.to_numpy(np.int64),
+            "error_px": np.array([p.error for p in values], dtype=np.float64),
+        }
+    )
+    return SfmModel(
+        frame_index=np.array([int(Path(image.name).stem) for image in images], dtype=np.int64),
+        image_names=[image.name for image in images],
+        cam_from_world=cam_from_world,
+        K=K,
+        width=int(camera.width),
+        height=int(camera.height),
+        points=points.sort_values("point", ignore_index=True),
+        observations=observations,
+    )
+
+
+def _rotation_translation(rigid: pycolmap.Rigid3d) -> tuple[np.ndarray, np.ndarray]:
+    matrix = np.asarray(rigid.matrix(), dtype=np.float64)
+    return matrix[:, :3], matrix[:, 3]

@@ -1,0 +1,217 @@
+"""Undistortion of a video and its field-of-view mask (paper, "Data Preprocessing").
+
+Frames are resampled to a pinhole camera with the calibration's ``K`` (same size, same focal
+length and principal point: only the lens distortion is removed). The black border of the
+endoscope is found from the video itself (pixels that stay dark in every frame), mapped into the
+undistorted image and eroded, so that SfM and the sparse data ignore it. Pixels follow OpenCV.
+
+On disk (one folder per video, written by the ``undistort`` stage)::
+
+    images/000042.png   undistorted RGB frames, named by their index in the video
+    fov_mask.png        uint8, 255 inside the eroded field of view, 0 outside
+    camera.json         {"width", "height", "fx", "fy", "cx", "cy"}: the pinhole camera
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from endodepth.calibration import Calibration
+
+__all__ = [
+    "FRAME_NAME_DIGITS",
+    "UndistortedFolder",
+    "frame_from_name",
+    "frame_name",
+    "raw_fov_mask",
+    "read_undistorted",
+    "undistort_frame",
+    "undistorted_fov_mask",
+    "undistortion_maps",
+    "write_undistorted",
+]
+
+FRAME_NAME_DIGITS = 6
+
+
+def frame_name(frame: int) -> str:
+    """File name of video frame ``frame``, e.g. ``000042.png``."""
+    return f"{frame:0{FRAME_NAME_DIGITS}d}.png"
+
+
+def frame_from_name(name: str) -> int:
+    """Frame index of an image named by :func:`frame_name`."""
+    return int(Path(name).stem)
+
+
+def raw_fov_mask(frames: Iterable[np.ndarray], threshold: int = 12) -> np.ndarray:
+    """Field of view ``(H, W)`` bool of raw frames ``(H, W, 3)`` uint8 RGB.
+
+    A pixel is inside when its brightest value over all frames exceeds ``threshold``; the
+    largest connected region is kept and its holes are filled (dark tissue inside the view).
+    """
+    brightest: np.ndarray | None = None
+    for frame in frames:
+        gray = cv2.cvtColor(frame, cv2.COLOR_RGB2GRAY)
+        brightest = gray if brightest is None else np.maximum(brightest, gray)
+    if brightest is None:
+        raise ValueError("no frames to find the field of view from")
+    bright = (brightest > threshold).astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(bright, connectivity=8)
+    if count < 2:
+        raise ValueError(f"every pixel is darker than {threshold} in every frame")
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    region = (labels == largest).astype(np.uint8)
+    outside = region.copy()
+    flood = np.zeros((region.shape[0] + 2, region.shape[1] + 2), np.uint8)
+    for seed in _dark_border_seeds(region):
+        cv2.floodFill(outside, flood, seed, 2)
+    return outside != 2
+
+
+def _dark_border_seeds(region: np.ndarray) -> list[tuple[int, int]]:
+    """Border pixels (x, y) outside ``region``, the seeds of the outside flood fill."""
+    height, width = region.shape
+    border = [(x, 0) for x in range(width)] + [(x, height - 1) for x in range(width)]
+    border += [(0, y) for y in range(height)] + [(width - 1, y) for y in range(height)]
+    return [(x, y) for x, y in border if region[y, x] == 0]
+
+
+def undistortion_maps(calibration: Calibration) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.remap`` maps ``(H, W)`` float32 from the pinhole image (same ``K``) to the raw one."""
+    return cv2.initUndistortRectifyMap(
+        calibration.K,
+        calibration.distortion,
+        None,
+        calibration.K,
+        (calibration.width, calibration.height),
+        cv2.CV_32FC1,
+    )
+
+
+def undistort_frame(frame: np.ndarray, maps: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Undistorted ``(H, W, 3)`` uint8 of a raw frame, bilinear, black outside the sensor."""
+    return cv2.remap(frame, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+
+
+def undistorted_fov_mask(
+    raw_mask: np.ndarray, maps: tuple[np.ndarray, np.ndarray], erosion_px: int
+) -> np.ndarray:
+    """The field of view ``(H, W)`` bool in the undistorted image, eroded by ``erosion_px``.
+
+    A pixel is kept when its whole bilinear footprint in the raw image is inside ``raw_mask``
+    (and inside the sensor), then the mask is eroded with a disc of radius ``erosion_px``.
+    """
+    inside = cv2.remap(
+        raw_mask.astype(np.float32), maps[0], maps[1], cv2.INTER_LINEAR, cv2.BORDER_CONSTANT
+    )
+    mask = (inside > 0.999).astype(np.uint8)
+    if erosion_px > 0:
+        size = 2 * erosion_px + 1
+        mask = cv2.erode(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
+    return mask.astype(bool)
+
+
+@dataclass(frozen=True)
+class UndistortedFolder:
+    """Paths and camera of an ``undistort`` stage folder (see the module docstring)."""
+
+    folder: Path
+
+    @property
+    def images(self) -> Path:
+        return self.folder / "images"
+
+    @property
+    def mask_path(self) -> Path:
+        return self.folder / "fov_mask.png"
+
+    @property
+    def camera_path(self) -> Path:
+        return self.folder / "camera.json"
+
+    def image_names(self) -> list[str]:
+        """Frame image names, sorted by frame index."""
+        return sorted((p.name for p in self.images.glob("*.png")), key=frame_from_name)
+
+    def camera(self) -> dict:
+        """The pinhole camera: ``width, height, fx, fy, cx, cy`` (OpenCV pixels)."""
+        return json.loads(self.camera_path.read_text())
+
+    def K(self) -> np.ndarray:
+        """Pinhole matrix ``(3, 3)``."""
+        c = self.camera()
+        return np.array([[c["fx"], 0.0, c["cx"]], [0.0, c["fy"], c["cy"]], [0.0, 0.0, 1.0]])
+
+    def mask(self) -> np.ndarray:
+        """Eroded field of view ``(H, W)`` bool."""
+        return cv2.imread(str(self.mask_path), cv2.IMREAD_GRAYSCALE) > 127
+
+    def read_image(self, name: str) -> np.ndarray:
+        """Frame ``(H, W, 3)`` uint8 RGB."""
+        return cv2.cvtColor(cv2.imread(str(self.images / name)), cv2.COLOR_BGR2RGB)
+
+    def check(self) -> None:
+        """Raise ``FileNotFoundError`` naming what is missing from the folder."""
+        missing = [p.name for p in (self.mask_path, self.camera_path) if not p.is_file()]
+        if not self.images.is_dir() or not self.image_names():
+            missing.append("images/*.png")
+        if missing:
+            raise FileNotFoundError(
+                f"{self.folder} is not an undistort folder: missing {', '.join(missing)}; "
+                "rerun the undistort stage for this video"
+            )
+
+
+def write_undistorted(
+    folder: str | Path,
+    frames: Iterable[tuple[int, np.ndarray]],
+    calibration: Calibration,
+    raw_mask: np.ndarray,
+    erosion_px: int,
+) -> int:
+    """Undistort ``(frame index, (H, W, 3) uint8 RGB)`` pairs into ``folder``; returns the count.
+
+    Writes the layout of the module docstring into a temporary sibling folder, renamed to
+    ``folder`` (which must not exist) when complete.
+    """
+    folder = Path(folder)
+    if folder.exists():
+        raise FileExistsError(f"{folder} exists already; remove it to undistort again")
+    out = UndistortedFolder(folder.with_name(folder.name + ".tmp"))
+    if out.folder.exists():
+        shutil.rmtree(out.folder)
+    out.images.mkdir(parents=True)
+    maps = undistortion_maps(calibration)
+    count = 0
+    for index, frame in frames:
+        if frame.shape[:2] != (calibration.height, calibration.width):
+            raise ValueError(
+                f"frame {index} is {frame.shape[1]}x{frame.shape[0]} but the camera was "
+                f"calibrated at {calibration.width}x{calibration.height}"
+            )
+        image = cv2.cvtColor(undistort_frame(frame, maps), cv2.COLOR_RGB2BGR)
+        cv2.imwrite(str(out.images / frame_name(index)), image)
+        count += 1
+    mask = undistorted_fov_mask(raw_mask, maps, erosion_px)
+    cv2.imwrite(str(out.mask_path), mask.astype(np.uint8) * 255)
+    camera = {"width": calibration.width, "height": calibration.height}
+    camera |= {k: float(v) for k, v in zip(["fx", "fy"], np.diag(calibration.K)[:2], strict=True)}
+    camera |= {"cx": float(calibration.K[0, 2]), "cy": float(calibration.K[1, 2])}
+    out.camera_path.write_text(json.dumps(camera, indent=2))
+    out.folder.rename(folder)
+    return count
+
+
+def read_undistorted(folder: str | Path) -> UndistortedFolder:
+    """Open and check an ``undistort`` stage folder."""
+    undistorted = UndistortedFolder(Path(folder))
+    undistorted.check()
+    return undistorted

@@ -1,0 +1,91 @@
+"""Checkerboard calibration: rendered boards with a known lens, and real capsule-endoscope photos."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from training_data_scene import CAMERA, board_poses, render_checkerboard
+
+from endodepth.calibration import (
+    CalibrationError,
+    board_points,
+    calibrate_camera,
+    find_board,
+    load_calibration,
+    save_calibration,
+)
+from endodepth.camera import fov_mask, project_points, undistort_pixels
+from endodepth.geometry import transform
+
+MIROCAM = Path("/work/shared/data/endoslam_capsule_calib/MiroCam")
+
+
+@pytest.fixture(scope="module")
+def rendered_calibration():
+    return calibrate_camera(render_checkerboard(30, seed=3), (9, 6), 2.0, min_views=5)
+
+
+def test_recovers_rendered_intrinsics(rendered_calibration):
+    c = rendered_calibration
+    assert c.K[0, 0] == pytest.approx(CAMERA.fx, rel=0.01)
+    assert c.K[1, 1] == pytest.approx(CAMERA.fy, rel=0.01)
+    assert np.hypot(c.K[0, 2] - CAMERA.cx, c.K[1, 2] - CAMERA.cy) < 1.5
+    assert c.rms_px < 0.5
+    assert c.views_used == c.boards_found >= 15
+
+
+def test_undistortion_matches_the_true_lens(rendered_calibration):
+    """Rays of the raw pixels inside the view, estimated lens vs the true one (camera.py)."""
+    c = rendered_calibration
+    v, u = np.nonzero(fov_mask(CAMERA))
+    pick = np.random.default_rng(0).choice(len(u), 2000, replace=False)
+    uv = np.stack([u[pick], v[pick]], axis=1).astype(np.float64)
+    estimated = cv2.undistortPoints(uv[:, None], c.K, c.distortion).reshape(-1, 2)
+    true = undistort_pixels(uv, CAMERA)
+    error_px = np.linalg.norm((estimated - true) * [CAMERA.fx, CAMERA.fy], axis=1)
+    assert np.median(error_px) < 1.2
+    assert np.percentile(error_px, 95) < 2.5
+
+
+@pytest.mark.skipif(not MIROCAM.is_dir(), reason="real calibration photos not available")
+def test_real_capsule_photos_against_the_makers_matlab_result():
+    images = [cv2.imread(str(p)) for p in sorted(MIROCAM.glob("*.jpg"))]
+    c = calibrate_camera(images, (7, 6), 2.0, min_views=8, detector="sb")
+    assert c.boards_found == 10
+    # MATLAB pinhole result (SOURCE.txt): fx 159.59, fy 159.22, cx 160.93, cy 162.17 (0-based).
+    assert c.K[0, 0] == pytest.approx(159.59, rel=0.05)
+    assert c.K[1, 1] == pytest.approx(159.22, rel=0.05)
+    assert np.hypot(c.K[0, 2] - 160.93, c.K[1, 2] - 162.17) < 8.0
+    assert c.distortion[0] == pytest.approx(-0.232, abs=0.03)
+    assert c.rms_px < 0.8
+
+
+@pytest.mark.parametrize("detector", ["sb", "classic"])
+def test_corners_are_subpixel_accurate(detector):
+    """Detected corners against the board corners projected through the true lens."""
+    frame = render_checkerboard(1, seed=1)[0]
+    cam_from_board = board_poses(1, 1, (9, 6), 2.0)[0]
+    true_uv, _ = project_points(transform(cam_from_board, board_points((9, 6), 2.0)), CAMERA)
+    corners = find_board(frame, (9, 6), detector)
+    assert corners is not None
+    error = np.linalg.norm(corners - true_uv, axis=1)
+    reversed_error = np.linalg.norm(corners[::-1] - true_uv, axis=1)  # the board is symmetric
+    assert min(np.median(error), np.median(reversed_error)) < 0.15
+
+
+def test_too_few_boards_names_the_video_and_the_counts():
+    frames = list(render_checkerboard(3, seed=1)) + [np.full((200, 240, 3), 90, np.uint8)] * 4
+    with pytest.raises(CalibrationError, match=r"calib\.mp4: .* found in 3 of 7 frames, .*8"):
+        calibrate_camera(frames, (9, 6), 2.0, min_views=8, source="calib.mp4")
+
+
+def test_json_round_trip(rendered_calibration, tmp_path):
+    save_calibration(tmp_path / "calibration.json", rendered_calibration)
+    loaded = load_calibration(tmp_path / "calibration.json")
+    np.testing.assert_array_equal(loaded.K, rendered_calibration.K)
+    np.testing.assert_array_equal(loaded.distortion, rendered_calibration.distortion)
+    assert loaded.rms_px == rendered_calibration.rms_px
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(ValueError, match="bad.json is not a calibration file"):
+        load_calibration(tmp_path / "bad.json")

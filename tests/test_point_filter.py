@@ -1,0 +1,97 @@
+"""Outlier flags of the sparse cloud: Open3D statistical filter and the photometric filter."""
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.spatial import cKDTree
+
+from endodepth.geometry import make_pose
+from endodepth.point_filter import filter_points, mode_window, statistical_inliers
+from endodepth.sfm import SfmModel
+
+
+def sphere_with_outliers(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    surface = rng.normal(size=(2000, 3))
+    surface = 10.0 * surface / np.linalg.norm(surface, axis=1, keepdims=True)
+    outliers = rng.uniform(-1, 1, size=(20, 3)) * 10 + rng.choice([-60, 60], size=(20, 3))
+    return np.concatenate([surface, outliers]), np.r_[np.ones(2000, bool), np.zeros(20, bool)]
+
+
+def test_statistical_filter_flags_far_points():
+    xyz, truth = sphere_with_outliers()
+    inliers = statistical_inliers(xyz, neighbours=20, std_ratio=2.0)
+    assert not inliers[~truth].any()
+    assert inliers[truth].mean() > 0.97
+
+
+def test_statistical_filter_against_a_kdtree_reference():
+    xyz, _ = sphere_with_outliers(1)
+    distances, _ = cKDTree(xyz).query(xyz, k=21)  # itself and 20 neighbours
+    mean_distance = distances[:, 1:].mean(axis=1)
+    reference = mean_distance <= mean_distance.mean() + 2.0 * mean_distance.std()
+    agreement = (statistical_inliers(xyz, 20, 2.0) == reference).mean()
+    assert agreement > 0.995
+
+
+def test_mode_window_holds_the_requested_fraction():
+    rng = np.random.default_rng(2)
+    values = np.r_[rng.normal(100.0, 5.0, 5000), rng.uniform(400, 600, 20)]
+    inside = mode_window(values, keep_fraction=0.99)
+    assert inside.mean() >= 0.99
+    assert not inside[-20:].any()
+
+
+def photometric_model() -> tuple[SfmModel, np.ndarray, list[np.ndarray]]:
+    """One camera looking down +z at points at depth 20..60; brightness 1 / z^2 but for five."""
+    rng = np.random.default_rng(3)
+    count, width, height = 60, 200, 160
+    u = rng.uniform(10, width - 10, count)
+    v = rng.uniform(10, height - 10, count)
+    z = rng.uniform(20, 60, count)
+    K = np.array([[100.0, 0, 100], [0, 100.0, 80], [0, 0, 1]])
+    xyz = np.stack([(u - 100) / 100 * z, (v - 80) / 100 * z, z], axis=1)
+    brightness = 200.0 * (20.0 / z) ** 2
+    wrong = np.arange(5)
+    brightness[wrong] = 250.0
+    image = np.zeros((height, width, 3), np.uint8)
+    for ui, vi, b in zip(np.rint(u).astype(int), np.rint(v).astype(int), brightness, strict=True):
+        image[vi - 3 : vi + 4, ui - 3 : ui + 4] = int(round(b))
+    points = pd.DataFrame({"point": np.arange(count) + 100, "x": xyz[:, 0], "y": xyz[:, 1]})
+    points = points.assign(z=xyz[:, 2], track_length=2, error_px=0.1)
+    observations = pd.DataFrame(
+        {"frame_pos": np.repeat([0, 1], count), "point": np.tile(points["point"], 2)}
+    ).assign(u=np.tile(u, 2), v=np.tile(v, 2))
+    model = SfmModel(
+        frame_index=np.array([0, 1]),
+        image_names=["000000.png", "000001.png"],
+        cam_from_world=np.stack([make_pose(np.eye(3), np.zeros(3))] * 2),
+        K=K,
+        width=width,
+        height=height,
+        points=points,
+        observations=observations,
+    )
+    return model, wrong, [image, image]
+
+
+def test_photometric_filter_flags_points_too_bright_for_their_depth():
+    model, wrong, images = photometric_model()
+    table = filter_points(
+        model, ["photometric"], read_image=lambda name: images[int(name[:6])], keep_fraction=0.9
+    )
+    flagged = ~table["inlier_photometric"].to_numpy()
+    assert flagged[wrong].all()
+    assert flagged.sum() <= len(wrong) + 2
+
+
+def test_table_keeps_every_point_with_its_flags():
+    model, _, images = photometric_model()
+    table = filter_points(model, ["statistical", "photometric"], lambda n: images[0], neighbours=5)
+    assert len(table) == len(model.points)
+    assert list(table.columns[-3:]) == ["inlier_statistical", "inlier_photometric", "inlier"]
+    np.testing.assert_array_equal(
+        table["inlier"], table["inlier_statistical"] & table["inlier_photometric"]
+    )
+    with pytest.raises(ValueError, match="unknown point filters"):
+        filter_points(model, ["median"])

@@ -1,0 +1,134 @@
+"""COLMAP SfM through pycolmap on a rendered video: fixed camera, pose convention, trajectory."""
+
+import cv2  # noqa: F401  (cv2 before pycolmap)
+import numpy as np
+import pandas as pd
+import pytest
+from test_undistortion import TRUE_CALIBRATION
+from training_data_scene import CAMERA, render_terrain
+
+from endodepth.camera import fov_mask
+from endodepth.geometry import invert, project, transform, umeyama
+from endodepth.sfm import (
+    SfmError,
+    SfmOptions,
+    colmap_camera_params,
+    quality_problems,
+    read_model,
+    reconstruct,
+)
+from endodepth.undistortion import read_undistorted, write_undistorted
+
+FRAMES = 24
+
+
+@pytest.fixture(scope="module")
+def reconstruction(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sfm")
+    video = render_terrain(FRAMES, seed=7)
+    write_undistorted(
+        root / "undistorted", enumerate(video.frames), TRUE_CALIBRATION, fov_mask(CAMERA), 3
+    )
+    folder = read_undistorted(root / "undistorted")
+    quality = reconstruct(
+        folder.images,
+        folder.image_names(),
+        folder.mask_path,
+        folder.K(),
+        root / "sfm",
+        SfmOptions(attempts=2),
+        threads=2,
+    )
+    return read_model(root / "sfm"), quality, video, folder
+
+
+def test_colmap_pixel_centres_are_shifted_by_half_a_pixel():
+    assert colmap_camera_params(CAMERA.K) == [150.0, 151.0, 121.8, 99.1]
+
+
+def test_every_frame_registered_with_the_fixed_camera(reconstruction):
+    model, quality, _, _ = reconstruction
+    assert len(model.frame_index) == FRAMES
+    np.testing.assert_array_equal(model.frame_index, np.arange(FRAMES))
+    np.testing.assert_allclose(model.K, CAMERA.K, atol=1e-9)
+    chosen = quality[quality["chosen"]].iloc[0]
+    assert chosen["registered"] == FRAMES and chosen["problems"] == ""
+    assert set(quality.columns) >= {"points", "mean_track_length", "mean_reprojection_error_px"}
+
+
+def test_pose_convention_by_reprojection(reconstruction):
+    """Points projected with cam_from_world land on their keypoints, inside the mask."""
+    model, _, _, folder = reconstruction
+    xyz = model.points.set_index("point").loc[model.observations["point"], ["x", "y", "z"]]
+    frame_pos = model.observations["frame_pos"].to_numpy()
+    uv = np.empty((len(frame_pos), 2))
+    uv_inverted = np.empty_like(uv)
+    for j in np.unique(frame_pos):
+        rows = frame_pos == j
+        points = xyz.to_numpy()[rows]
+        uv[rows] = project(transform(model.cam_from_world[j], points), model.K)[0]
+        uv_inverted[rows] = project(transform(invert(model.cam_from_world[j]), points), model.K)[0]
+    keypoints = model.observations[["u", "v"]].to_numpy()
+    error = np.linalg.norm(uv - keypoints, axis=1)
+    assert np.median(error) < 0.5
+    mask = folder.mask()
+    pixel = np.rint(uv).astype(int)
+    assert mask[pixel[:, 1], pixel[:, 0]].mean() == 1.0
+    assert np.median(np.linalg.norm(uv_inverted - keypoints, axis=1)) > 10.0
+
+
+def test_trajectory_matches_the_truth_after_a_similarity(reconstruction):
+    model, _, video, _ = reconstruction
+    true_centres = invert(video.cam_from_world[model.frame_index])[:, :3, 3]
+    centres = invert(model.cam_from_world)[:, :3, 3]
+    scale, rotation, translation = umeyama(centres, true_centres)
+    error = np.linalg.norm(centres @ rotation.T * scale + translation - true_centres, axis=1)
+    path = np.linalg.norm(np.diff(true_centres, axis=0), axis=1).sum()
+    assert np.sqrt(np.mean(error**2)) < 0.01 * path
+
+
+def test_observation_table_is_tidy(reconstruction):
+    model, _, _, _ = reconstruction
+    assert not model.observations.duplicated(["frame_pos", "point"]).any()
+    counts = model.observations.groupby("point").size()
+    track = model.points.set_index("point")["track_length"]
+    pd.testing.assert_series_equal(counts.sort_index(), track.sort_index(), check_names=False)
+
+
+def test_quality_checks_name_each_problem(reconstruction):
+    _, quality, _, _ = reconstruction
+    assert quality.loc[quality["chosen"], "max_step_ratio"].item() < 3.0
+    good = {
+        "frames": 100,
+        "registered": 100,
+        "registered_fraction": 1.0,
+        "points": 5000,
+        "mean_track_length": 9.0,
+        "mean_reprojection_error_px": 0.5,
+        "max_step_ratio": 1.5,
+    }
+    assert quality_problems(good, SfmOptions()) == []
+    bad = good | {"registered": 90, "registered_fraction": 0.9, "max_step_ratio": 80.0}
+    bad |= {"mean_reprojection_error_px": 1.6, "mean_track_length": 3.0}
+    problems = quality_problems(bad, SfmOptions())
+    assert len(problems) == 4
+    assert problems[0].startswith("registered 90/100 frames")
+    assert problems[-1].startswith("a camera jumps 80.0 times the median step")
+
+
+def test_unmatchable_video_fails_with_the_cause(tmp_path):
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 255, (200, 240, 3), dtype=np.uint8) for _ in range(6)]
+    write_undistorted(tmp_path / "u", enumerate(frames), TRUE_CALIBRATION, fov_mask(CAMERA), 3)
+    folder = read_undistorted(tmp_path / "u")
+    with pytest.raises(SfmError, match=r"noise\.mp4: SfM registered 0 of 6 frames"):
+        reconstruct(
+            folder.images,
+            folder.image_names(),
+            folder.mask_path,
+            folder.K(),
+            tmp_path / "sfm",
+            SfmOptions(attempts=1),
+            source="noise.mp4",
+        )
+    assert not (tmp_path / "sfm").exists()

@@ -1,0 +1,97 @@
+"""Undistortion and field-of-view mask against the project's lens model (endodepth.camera)."""
+
+import json
+
+import numpy as np
+import pytest
+from training_data_scene import CAMERA, render_terrain
+
+from endodepth.calibration import Calibration
+from endodepth.camera import fov_mask, undistortion_map
+from endodepth.undistortion import (
+    frame_from_name,
+    frame_name,
+    raw_fov_mask,
+    read_undistorted,
+    undistorted_fov_mask,
+    undistortion_maps,
+    write_undistorted,
+)
+
+TRUE_CALIBRATION = Calibration(
+    width=CAMERA.width,
+    height=CAMERA.height,
+    K=CAMERA.K,
+    distortion=np.asarray(CAMERA.distortion),
+    rms_px=0.0,
+    views_used=0,
+    boards_found=0,
+    frames_read=0,
+)
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return render_terrain(6, seed=2).frames
+
+
+def test_maps_agree_with_the_lens_model():
+    map_x, map_y = undistortion_maps(TRUE_CALIBRATION)
+    ref_x, ref_y = undistortion_map(CAMERA, CAMERA.K, CAMERA.width, CAMERA.height)
+    assert np.abs(map_x - ref_x).max() < 1e-3
+    assert np.abs(map_y - ref_y).max() < 1e-3
+
+
+def test_raw_mask_finds_the_circular_view(frames):
+    found, true = raw_fov_mask(frames), fov_mask(CAMERA)
+    assert (found & true).sum() / (found | true).sum() > 0.98
+
+
+def test_raw_mask_fills_dark_tissue_inside_the_view(frames):
+    dark = frames.copy()
+    dark[:, 90:110, 100:130] = 0
+    assert raw_fov_mask(dark)[95:105, 105:125].all()
+
+
+def test_undistorted_mask_is_eroded_and_inside_the_view():
+    maps = undistortion_maps(TRUE_CALIBRATION)
+    raw = fov_mask(CAMERA)
+    mask = undistorted_fov_mask(raw, maps, erosion_px=3)
+    unresolved = undistorted_fov_mask(raw, maps, erosion_px=0)
+    assert mask.sum() < unresolved.sum()
+    u = np.rint(maps[0][mask]).astype(int)
+    v = np.rint(maps[1][mask]).astype(int)
+    assert raw[v, u].all()
+    # eroded by 3 px: the 3-px neighbours of kept pixels are valid (the image edge is no border)
+    padded = np.pad(unresolved, 3, constant_values=True)
+    rows, cols = np.nonzero(mask)
+    for du, dv in [(3, 0), (-3, 0), (0, 3), (0, -3), (2, 2), (-2, -2)]:
+        assert padded[rows + 3 + dv, cols + 3 + du].all()
+
+
+def test_write_and_read_folder(frames, tmp_path):
+    count = write_undistorted(
+        tmp_path / "u",
+        zip([0, 3, 6, 9, 12, 15], frames, strict=True),
+        TRUE_CALIBRATION,
+        fov_mask(CAMERA),
+        2,
+    )
+    assert count == 6
+    folder = read_undistorted(tmp_path / "u")
+    assert folder.image_names() == [frame_name(i) for i in [0, 3, 6, 9, 12, 15]]
+    assert frame_from_name("000042.png") == 42
+    np.testing.assert_allclose(folder.K(), CAMERA.K)
+    assert json.loads(folder.camera_path.read_text())["width"] == CAMERA.width
+    image = folder.read_image(frame_name(3))
+    assert image.shape == frames[1].shape and image[folder.mask()].mean() > 20
+    assert folder.mask().shape == (CAMERA.height, CAMERA.width)
+
+
+def test_wrong_frame_size_and_missing_folder_are_explained(frames, tmp_path):
+    with pytest.raises(ValueError, match="frame 0 is 120x100 but the camera was calibrated"):
+        write_undistorted(
+            tmp_path / "u", [(0, frames[0][::2, ::2])], TRUE_CALIBRATION, fov_mask(CAMERA), 2
+        )
+    with pytest.raises(FileNotFoundError, match="rerun the undistort stage"):
+        read_undistorted(tmp_path / "missing")

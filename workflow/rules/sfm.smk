@@ -1,0 +1,23 @@
+# COLMAP structure from motion of each undistorted video, through pycolmap.
+
+
+rule sfm:
+    input:
+        "results/videos/{video}/undistorted",
+    output:
+        model=directory("results/videos/{video}/sfm"),
+        quality="results/videos/{video}/sfm_quality.tsv",
+    log:
+        "logs/sfm/{video}.log",
+    benchmark:
+        "benchmarks/sfm/{video}.tsv"
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=60,
+    params:
+        sfm=config["sfm"],
+    script:
+        "../scripts/sfm.py"

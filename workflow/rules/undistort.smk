@@ -1,0 +1,31 @@
+# Undistorted frames and field-of-view mask of each video (paper, "Data Preprocessing").
+
+
+def video_file(wildcards):
+    return video_row(wildcards)["video_file"]
+
+
+def video_calibration(wildcards):
+    return f"results/cameras/{video_row(wildcards)['camera']}/calibration.json"
+
+
+rule undistort:
+    input:
+        video=video_file,
+        calibration=video_calibration,
+    output:
+        directory("results/videos/{video}/undistorted"),
+    log:
+        "logs/undistort/{video}.log",
+    benchmark:
+        "benchmarks/undistort/{video}.tsv"
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 1
+    resources:
+        mem_mb=2000,
+        runtime=20,
+    params:
+        undistort=config["undistort"],
+    script:
+        "../scripts/undistort.py"

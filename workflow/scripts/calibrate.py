@@ -1,0 +1,31 @@
+"""Rule calibrate: checkerboard calibration of one camera (see docs/training-data.md)."""
+
+import logging
+
+from endodepth.calibration import calibrate_camera, save_calibration
+from endodepth.video import read_frames
+
+logging.basicConfig(
+    filename=snakemake.log[0],
+    filemode="w",
+    level=logging.INFO,
+    format="%(asctime)s %(name)s %(message)s",
+)
+settings = snakemake.params.calibration
+video = snakemake.input.video
+try:
+    calibration = calibrate_camera(
+        read_frames(video)[:: settings["frame_step"]],
+        inner_corners=tuple(settings["board"]["inner_corners"]),
+        square_mm=settings["board"]["square_mm"],
+        min_views=settings["min_views"],
+        max_views=settings["max_views"],
+        fix_k3=settings["fix_k3"],
+        fix_tangential=settings["fix_tangential"],
+        detector=settings["detector"],
+        source=video,
+    )
+    save_calibration(snakemake.output[0], calibration)
+except Exception:
+    logging.exception("calibration of camera %s failed", snakemake.wildcards.camera)
+    raise

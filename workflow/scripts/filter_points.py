@@ -1,0 +1,36 @@
+"""Rule filter_points: the points table of one video with per-filter inlier flags."""
+
+import logging
+import os
+
+import cv2  # noqa: F401  (cv2 before pycolmap, see docs/training-data.md)
+
+from endodepth.point_filter import filter_points
+from endodepth.sfm import read_model
+from endodepth.undistortion import read_undistorted
+
+logging.basicConfig(
+    filename=snakemake.log[0],
+    filemode="w",
+    level=logging.INFO,
+    format="%(asctime)s %(name)s %(message)s",
+)
+settings = snakemake.params.filter_points
+try:
+    model = read_model(snakemake.input.model)
+    undistorted = read_undistorted(snakemake.input.undistorted)
+    points = filter_points(
+        model,
+        settings["methods"],
+        read_image=undistorted.read_image,
+        neighbours=settings["neighbours"],
+        std_ratio=settings["std_ratio"],
+        keep_fraction=settings["keep_fraction"],
+    )
+    points.to_parquet(snakemake.output[0] + ".tmp", index=False)
+    os.replace(snakemake.output[0] + ".tmp", snakemake.output[0])
+    flags = points.filter(like="inlier").mean()
+    logging.info("%d points; inlier fractions: %s", len(points), flags.round(4).to_dict())
+except Exception:
+    logging.exception("point filtering of %s failed", snakemake.input.model)
+    raise

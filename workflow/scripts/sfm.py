@@ -1,0 +1,32 @@
+"""Rule sfm: COLMAP model of one undistorted video and its quality table.
+
+COLMAP's own log (glog, on stderr) is sent to the rule's log file. cv2 is not imported here.
+"""
+
+import logging
+import os
+
+from endodepth.sfm import SfmOptions, reconstruct
+from endodepth.undistortion import read_undistorted
+
+log_file = open(snakemake.log[0], "w")
+os.dup2(log_file.fileno(), 2)
+logging.basicConfig(stream=log_file, level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+folder = snakemake.input[0]
+try:
+    undistorted = read_undistorted(folder)
+    quality = reconstruct(
+        undistorted.images,
+        undistorted.image_names(),
+        undistorted.mask_path,
+        undistorted.K(),
+        snakemake.output.model,
+        SfmOptions(**snakemake.params.sfm),
+        threads=snakemake.threads,
+        source=folder,
+    )
+    quality.to_csv(snakemake.output.quality + ".tmp", sep="\t", index=False)
+    os.replace(snakemake.output.quality + ".tmp", snakemake.output.quality)
+except Exception:
+    logging.exception("SfM of %s failed", folder)
+    raise

@@ -1,0 +1,31 @@
+"""Rule smooth_visibility: smoothed visibility of one video's inlier points."""
+
+import logging
+import os
+
+import pandas as pd
+
+from endodepth.sfm import read_model
+from endodepth.visibility import smooth_visibility
+
+logging.basicConfig(
+    filename=snakemake.log[0],
+    filemode="w",
+    level=logging.INFO,
+    format="%(asctime)s %(name)s %(message)s",
+)
+try:
+    model = read_model(snakemake.input.model)
+    points = pd.read_parquet(snakemake.input.points)
+    inliers = points.loc[points["inlier"], "point"]
+    observed = model.observations[model.observations["point"].isin(inliers)]
+    visibility = smooth_visibility(
+        observed, len(model.frame_index), snakemake.params.visibility["range"]
+    )
+    visibility.insert(1, "frame", model.frame_index[visibility["frame_pos"].to_numpy()])
+    visibility.to_parquet(snakemake.output[0] + ".tmp", index=False)
+    os.replace(snakemake.output[0] + ".tmp", snakemake.output[0])
+    logging.info("%d observations smoothed to %d", len(observed), len(visibility))
+except Exception:
+    logging.exception("visibility smoothing of %s failed", snakemake.input.model)
+    raise

@@ -1,0 +1,47 @@
+"""Rule sparse_data: the sparse-form training data and statistics of one video."""
+
+import logging
+import os
+
+import cv2  # noqa: F401  (cv2 before pycolmap, see docs/training-data.md)
+import pandas as pd
+
+from endodepth.sfm import read_model
+from endodepth.sparse_data import build_sparse_video, sparse_statistics
+from endodepth.sparse_video import save_sparse_video
+from endodepth.undistortion import read_undistorted
+
+logging.basicConfig(
+    filename=snakemake.log[0],
+    filemode="w",
+    level=logging.INFO,
+    format="%(asctime)s %(name)s %(message)s",
+)
+settings = snakemake.params.sparse_data
+try:
+    undistorted = read_undistorted(snakemake.input.undistorted)
+    model = read_model(snakemake.input.model)
+    points = pd.read_parquet(snakemake.input.points)
+    video = build_sparse_video(
+        read_image=lambda j: undistorted.read_image(model.image_names[j]),
+        fov_mask=undistorted.mask(),
+        K=model.K,
+        frame_index=model.frame_index,
+        cam_from_world=model.cam_from_world,
+        points=points[points["inlier"]],
+        visibility=pd.read_parquet(snakemake.input.visibility),
+        height=settings["height"],
+        width=settings["width"],
+        soft_mask=settings["soft_mask"],
+        count=settings["count"],
+    )
+    save_sparse_video(snakemake.output.sparse + ".tmp", video)
+    os.replace(snakemake.output.sparse + ".tmp", snakemake.output.sparse)
+    stats = sparse_statistics(video, sfm_points=len(model.points))
+    stats = {"video": snakemake.wildcards.video, **stats}
+    pd.DataFrame([stats]).to_csv(snakemake.output.stats + ".tmp", sep="\t", index=False)
+    os.replace(snakemake.output.stats + ".tmp", snakemake.output.stats)
+    logging.info("%s", stats)
+except Exception:
+    logging.exception("sparse data of %s failed", snakemake.input.model)
+    raise

@@ -1,0 +1,33 @@
+"""Rule undistort: undistorted frames, field-of-view mask and pinhole camera of one video."""
+
+import logging
+
+from endodepth.calibration import load_calibration
+from endodepth.undistortion import raw_fov_mask, write_undistorted
+from endodepth.video import read_frames
+
+logging.basicConfig(
+    filename=snakemake.log[0],
+    filemode="w",
+    level=logging.INFO,
+    format="%(asctime)s %(name)s %(message)s",
+)
+settings = snakemake.params.undistort
+video = snakemake.input.video
+step = settings["frame_step"]
+try:
+    calibration = load_calibration(snakemake.input.calibration)
+    frames = read_frames(video)
+    raw_mask = raw_fov_mask(frames[::step], settings["mask_threshold"])
+    count = write_undistorted(
+        snakemake.output[0],
+        zip(range(0, len(frames), step), frames[::step], strict=True),
+        calibration,
+        raw_mask,
+        settings["mask_erosion_px"],
+    )
+    share = 100 * raw_mask.mean()
+    logging.info("%s: %d frames undistorted, field of view %.1f %%", video, count, share)
+except Exception:
+    logging.exception("undistortion of %s failed", video)
+    raise
