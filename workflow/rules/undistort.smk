@@ -1,14 +1,6 @@
 # Undistorted frames and field-of-view mask of each video (paper, "Data Preprocessing").
 
 
-def video_file(wildcards):
-    return video_row(wildcards)["video_file"]
-
-
-def video_calibration(wildcards):
-    return f"results/cameras/{video_row(wildcards)['camera']}/calibration.json"
-
-
 rule undistort:
     input:
         video=video_file,

@@ -1,0 +1,599 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+description: >
+  Workflow configuration. Each stage owns one section; a rule receives only its own
+  section through `params:`, so changing a key reruns that stage and what follows.
+type: object
+additionalProperties: false
+required: [videos, folds]
+properties:
+  videos:
+    type: string
+    description: Path of the video sheet (TSV, see workflow/schemas/videos.schema.yaml).
+  folds:
+    type: object
+    additionalProperties: false
+    required: [test, validation]
+    description: Leave-one-patient-out folds.
+    properties:
+      test:
+        type: array
+        items: {type: string}
+        minItems: 1
+        description: Test patients; each gives a fold `results/fold_{patient}/`.
+      validation:
+        type: array
+        items: {type: string}
+        minItems: 1
+        description: Validation subjects (never trained on, never tested); model selection uses their loss.
+  synthetic:
+    type: object
+    additionalProperties: false
+    description: Embedded synthetic dataset generator (rule `synthesize`).
+    properties:
+      seed:
+        type: integer
+        default: 20190101
+        description: Base seed; each subject derives its own seed from it and its name.
+      frames:
+        type: integer
+        minimum: 24
+        default: 100
+        description: Frames of each synthetic endoscopic video.
+      width:
+        type: integer
+        minimum: 64
+        default: 320
+        description: Frame width in pixels (the endoscope's focal length scales with it).
+      height:
+        type: integer
+        minimum: 64
+        default: 288
+        description: Frame height in pixels.
+      fps:
+        type: number
+        exclusiveMinimum: 0
+        default: 25.0
+        description: Frame rate written into video.mp4 and calibration.mp4 (metadata only).
+      mean_step_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.15
+        description: Mean forward travel of the endoscope per frame along the passage (mm); the speed varies about it.
+      calibration_frames:
+        type: integer
+        minimum: 8
+        default: 48
+        description: Frames (one checkerboard pose each) of each calibration video.
+      landmark_frames:
+        type: integer
+        minimum: 1
+        default: 20
+        description: Evaluation frames with landmarks, spread evenly over the video.
+      landmarks_per_frame:
+        type: integer
+        minimum: 1
+        default: 4
+        description: Landmarks picked in each evaluation frame.
+      landmark_pixel_noise_px:
+        type: number
+        minimum: 0
+        default: 1.5
+        description: Standard deviation (pixels, per axis) of the simulated click on the video frame.
+      landmark_surface_noise_mm:
+        type: number
+        minimum: 0
+        default: 0.5
+        description: Standard deviation (mm, per tangent axis) of the simulated pick on the CT surface.
+  calibration:
+    type: object
+    additionalProperties: false
+    description: Checkerboard calibration of each endoscope camera (rule `calibrate`).
+    properties:
+      board:
+        type: object
+        additionalProperties: false
+        properties:
+          inner_corners:
+            type: array
+            items: {type: integer, minimum: 2}
+            minItems: 2
+            maxItems: 2
+            default: [9, 6]
+            description: Inner corners of the checkerboard (columns, rows), as OpenCV counts them.
+          square_mm:
+            type: number
+            exclusiveMinimum: 0
+            default: 2.0
+            description: Side of one square in millimetres.
+      detector:
+        type: string
+        enum: [classic, sb]
+        default: classic
+        description: Board detector; classic = cv2.findChessboardCorners + cv2.cornerSubPix (most accurate on the synthetic boards), sb = cv2.findChessboardCornersSB in accuracy mode (better on the real capsule photos).
+      frame_step:
+        type: integer
+        minimum: 1
+        default: 1
+        description: Search the board in every n-th frame of the calibration video.
+      min_views:
+        type: integer
+        minimum: 3
+        default: 8
+        description: Fewest frames with a found board; fewer stop the camera's job with an error.
+      max_views:
+        type: integer
+        minimum: 3
+        default: 40
+        description: Most views entering cv2.calibrateCamera, evenly spread over the found boards.
+      fix_k3:
+        type: boolean
+        default: true
+        description: Keep the sixth-order radial coefficient k3 at 0.
+      fix_tangential:
+        type: boolean
+        default: false
+        description: Keep the tangential coefficients p1, p2 at 0.
+  undistort:
+    type: object
+    additionalProperties: false
+    description: Undistortion and field-of-view mask (rule `undistort`).
+    properties:
+      frame_step:
+        type: integer
+        minimum: 1
+        default: 1
+        description: Keep every n-th frame of the video (image names keep the frame index).
+      mask_threshold:
+        type: integer
+        minimum: 0
+        maximum: 254
+        default: 12
+        description: A raw pixel is in the field of view when its brightest grey value over the video exceeds this.
+      mask_erosion_px:
+        type: integer
+        minimum: 0
+        default: 3
+        description: Erosion radius (pixels, undistorted image) of the field-of-view mask.
+  sfm:
+    type: object
+    additionalProperties: false
+    description: COLMAP structure from motion through pycolmap (rule `sfm`).
+    properties:
+      peak_threshold:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.004
+        description: SIFT peak threshold (COLMAP default 0.0067; 0.004 gives more features and avoided scale drift).
+      max_num_features:
+        type: integer
+        minimum: 100
+        default: 4096
+        description: Most SIFT features per frame.
+      first_octave:
+        type: integer
+        minimum: -1
+        default: -1
+        description: First SIFT octave; -1 doubles the image first (finer features, slower), 0 does not.
+      mask_margin_px:
+        type: integer
+        minimum: 0
+        default: 5
+        description: Features are kept this many pixels inside the field-of-view mask, so that reprojected points (COLMAP keeps reprojection errors up to 4 px) stay inside it.
+      overlap:
+        type: integer
+        minimum: 1
+        default: 10
+        description: Sequential matching matches each frame with the next `overlap` frames.
+      quadratic_overlap:
+        type: boolean
+        default: true
+        description: Also match frames at quadratic distances 2, 4, 8, ... (COLMAP option).
+      min_num_matches:
+        type: integer
+        minimum: 5
+        default: 15
+        description: Fewest verified matches for a frame pair to enter mapping.
+      seed:
+        type: integer
+        minimum: 0
+        default: 0
+        description: Mapper random seed of the first attempt; attempt i uses seed + i.
+      attempts:
+        type: integer
+        minimum: 1
+        default: 3
+        description: Most mapping attempts while the model fails the quality checks below.
+      min_registered_fraction:
+        type: number
+        minimum: 0
+        maximum: 1
+        default: 0.95
+        description: Quality check, fewest registered frames as a fraction of the video's frames.
+      max_reprojection_error_px:
+        type: number
+        exclusiveMinimum: 0
+        default: 1.0
+        description: Quality check, largest mean reprojection error (pixels).
+      min_mean_track_length:
+        type: number
+        minimum: 0
+        default: 4.0
+        description: Quality check, shortest mean track length (observations per point).
+      max_step_ratio:
+        type: number
+        exclusiveMinimum: 1
+        default: 10.0
+        description: Quality check, longest camera step between consecutive registered frames over the median step (a mis-registered frame jumps).
+      fail_registered_fraction:
+        type: number
+        minimum: 0
+        maximum: 1
+        default: 0.5
+        description: The video's job fails when the best attempt registers fewer frames than this fraction.
+  filter_points:
+    type: object
+    additionalProperties: false
+    description: Outlier filtering of the sparse cloud (rule `filter_points`).
+    properties:
+      methods:
+        type: array
+        items: {type: string, enum: [statistical, photometric]}
+        uniqueItems: true
+        default: [statistical]
+        description: Filters whose inlier flags are ANDed; statistical = Open3D statistical outlier removal, photometric = the authors' inverse-square brightness test.
+      neighbours:
+        type: integer
+        minimum: 1
+        default: 20
+        description: Statistical filter, neighbours of the mean-distance statistic.
+      std_ratio:
+        type: number
+        exclusiveMinimum: 0
+        default: 2.0
+        description: Statistical filter, outlier above mean + std_ratio standard deviations.
+      keep_fraction:
+        type: number
+        exclusiveMinimum: 0
+        maximum: 1
+        default: 0.99
+        description: Photometric filter, fraction of a frame's points held by the window around the histogram mode.
+  visibility:
+    type: object
+    additionalProperties: false
+    description: Visibility smoothing over registered frames (rule `smooth_visibility`).
+    properties:
+      range:
+        type: integer
+        minimum: 0
+        default: 30
+        description: A point seen in registered frame j counts as visible in registered frames j - range .. j + range - 1 (paper, 30).
+  sparse_data:
+    type: object
+    additionalProperties: false
+    description: Crop, downsample and sparse-form training data (rule `sparse_data`).
+    properties:
+      height:
+        type: integer
+        minimum: 32
+        multipleOf: 32
+        default: 96
+        description: Training image height (pixels, a multiple of 32).
+      width:
+        type: integer
+        minimum: 32
+        multipleOf: 32
+        default: 128
+        description: Training image width (pixels, a multiple of 32).
+      soft_mask:
+        type: string
+        enum: [soft, binary]
+        default: soft
+        description: Point weights of the sparse soft mask; soft = 1 - exp(-n / sigma) (paper eq. 5), binary = 1 (the authors' final code).
+      count:
+        type: string
+        enum: [track, smoothed]
+        default: track
+        description: n of eq. 5, the frames SfM triangulated the point from (track) or the frames it is visible in after smoothing (smoothed); sigma is the mean of n.
+  model:
+    type: object
+    additionalProperties: false
+    description: The monocular depth network (FC-DenseNet, src/endodepth/model.py, docs/training.md).
+    properties:
+      first_channels:
+        type: integer
+        minimum: 1
+        default: 48
+        description: Channels of the first 3x3 convolution (paper and authors' code, 48).
+      growth:
+        type: integer
+        minimum: 1
+        default: 12
+        description: Growth rate, the feature maps each BN-ReLU-Conv3x3 layer adds (paper, 12).
+      down_layers:
+        type: array
+        items: {type: integer, minimum: 1}
+        minItems: 1
+        default: [4, 4, 4, 4, 4]
+        description: Layers of each dense block of the down path; H and W must be multiples of 2 ** (number of blocks).
+      bottleneck_layers:
+        type: integer
+        minimum: 1
+        default: 4
+        description: Layers of the bottleneck dense block (authors' code 4; 15 would be FC-DenseNet67-like).
+      up_layers:
+        type: array
+        items: {type: integer, minimum: 1}
+        minItems: 1
+        default: [4, 4, 4, 4, 4]
+        description: Layers of each dense block of the up path (as many blocks as down_layers).
+      output:
+        type: string
+        enum: [linear, abs]
+        default: linear
+        description: Final activation, linear (paper) or abs (authors' code).
+  training:
+    type: object
+    additionalProperties: false
+    description: Siamese training per fold (rule `train`, src/endodepth/training.py, docs/training.md).
+    properties:
+      seed:
+        type: integer
+        default: 0
+        description: Seed of the weights, the pair sampling and the augmentation; a fixed seed gives the same weights on a CPU.
+      device:
+        type: string
+        default: auto
+        description: Torch device; auto picks CUDA when present, else the CPU. Also sets the rule's gpu resource (0 for cpu).
+      epochs:
+        type: integer
+        minimum: 1
+        default: 80
+        description: Number of epochs (paper, 80). May be raised to continue a finished run.
+      pairs_per_epoch:
+        type: integer
+        minimum: 1
+        default: 2000
+        description: Randomly sampled training pairs per epoch (authors' code, 2000).
+      validation_pairs:
+        type: integer
+        minimum: 1
+        default: 200
+        description: Fixed pairs of the validation subjects scored after each epoch (no augmentation).
+      batch_size:
+        type: integer
+        minimum: 1
+        default: 8
+        description: Pairs per optimizer step (paper, 8).
+      frame_interval:
+        type: array
+        items: {type: integer, minimum: 1}
+        minItems: 2
+        maxItems: 2
+        default: [5, 30]
+        description: Allowed |j - k| of a pair in registered frames, inclusive (paper, [5, 30]).
+      min_points:
+        type: integer
+        minimum: 1
+        default: 10
+        description: Frames with fewer sparse points are never used in a pair.
+      augment:
+        type: boolean
+        default: true
+        description: Photometric augmentation of each training frame (brightness, contrast, gamma, HSV, blur, JPEG, noise).
+      lambda_1:
+        type: number
+        minimum: 0
+        default: 20.0
+        description: Weight of the sparse flow loss in eq. 12 (paper, 20).
+      lambda_2_before:
+        type: number
+        minimum: 0
+        default: 0.1
+        description: Weight of the depth consistency loss before lambda_2_switch_epoch (paper, 0.1).
+      lambda_2_after:
+        type: number
+        minimum: 0
+        default: 5.0
+        description: Weight of the depth consistency loss from lambda_2_switch_epoch on (paper, 5); also weighs the validation loss in every epoch.
+      lambda_2_switch_epoch:
+        type: integer
+        minimum: 0
+        default: 20
+        description: First epoch (counting from 0) with lambda_2_after (paper, 20).
+      consistency:
+        type: string
+        enum: [paper, points_l1]
+        default: paper
+        description: Depth consistency loss, the paper's normalised squared depth difference (eq. 11) or the authors' code's L1 on 3D points.
+      depth_scaling_epsilon:
+        type: number
+        minimum: 0
+        default: 1.0e-8
+        description: Epsilon of the depth scaling layer (eq. 6, paper 1e-8); also guards the losses' divisions.
+      depth_scaling_min_relative_depth:
+        type: [number, "null"]
+        default: null
+        description: When set (authors' code, 0.5), only sparse points deeper than this fraction of the frame's mean sparse depth set the scale.
+      warp_mask_threshold:
+        type: number
+        minimum: 0
+        maximum: 1
+        default: 0.9
+        description: A warped pixel is valid (W_{j,k}) when the bilinearly sampled field-of-view mask of the other frame is at least this (authors' code, 0.9).
+      lr_min:
+        type: number
+        exclusiveMinimum: 0
+        default: 1.0e-4
+        description: Lower learning rate of the triangular cyclic schedule (paper, 1e-4).
+      lr_max:
+        type: number
+        exclusiveMinimum: 0
+        default: 1.0e-3
+        description: Upper learning rate of the triangular cyclic schedule (paper, 1e-3).
+      lr_half_cycle_steps:
+        type: integer
+        minimum: 1
+        default: 2000
+        description: Optimizer steps from lr_min to lr_max (authors' code, 2000).
+      momentum:
+        type: number
+        minimum: 0
+        maximum: 1
+        default: 0.9
+        description: SGD momentum (paper, 0.9).
+      grad_clip_norm:
+        type: number
+        exclusiveMinimum: 0
+        default: 10.0
+        description: Gradients are clipped to this total norm (authors' code, 10).
+      channels_last:
+        type: boolean
+        default: true
+        description: Run the network in channels_last memory format (faster oneDNN kernels on a CPU).
+      autocast:
+        type: string
+        enum: [auto, "off", bf16, fp16]
+        default: auto
+        description: Mixed precision of the network (layers and losses stay float32). auto is bf16 on a CPU with native bf16 or a bf16 GPU, fp16 with gradient scaling on an older GPU, off otherwise.
+      num_workers:
+        type: integer
+        minimum: 0
+        default: 1
+        description: DataLoader worker processes preparing pairs ahead of the step (0 prepares them in the training process).
+      log_every_s:
+        type: number
+        exclusiveMinimum: 0
+        default: 30
+        description: Seconds between progress lines (pairs/s, data wait share, ETA) in the log.
+  evaluation:
+    type: object
+    additionalProperties: false
+    description: Prediction and evaluation (rules `predict`, `evaluate_*`, `evaluate`). Each rule gets only its sub-section, so a changed key reruns only that rule and what follows.
+    required: [method, prediction, dense_truth, ct]
+    properties:
+      method:
+        type: string
+        default: sfl+dcl
+        description: Label of this configuration in the `method` column of eval.csv (e.g. sfl+dcl, sfl-only).
+      prediction:
+        type: object
+        additionalProperties: false
+        description: Prediction and the Depth Scaling of predictions against sparse SfM depth.
+        properties:
+          batch_size:
+            type: integer
+            minimum: 1
+            default: 8
+            description: Frames per forward pass when predicting.
+          epsilon:
+            type: number
+            exclusiveMinimum: 0
+            default: 1.0e-8
+            description: Epsilon of the Depth Scaling layer (eq. 6) when scaling predictions (paper, 1e-8).
+          min_relative_depth:
+            type: number
+            minimum: 0
+            maximum: 1
+            default: 0.0
+            description: Depth Scaling uses only sparse points deeper than this fraction of the frame's mean sparse depth (paper, 0; the authors' code, 0.5).
+      dense_truth:
+        type: object
+        additionalProperties: false
+        description: Evaluation against dense true depth (synthetic data only).
+        properties:
+          max_depth_mm:
+            type: [number, "null"]
+            exclusiveMinimum: 0
+            default: null
+            description: Cap of both scaled prediction and truth (peers cap at 150 mm on SCARED); null leaves them.
+      ct:
+        type: object
+        additionalProperties: false
+        description: CT-based evaluation (paper, Fig. 4).
+        properties:
+          n_points:
+            type: integer
+            minimum: 3
+            default: 3000
+            description: Points sampled uniformly (without replacement) from each frame's predicted cloud for the CT registration (paper, 3000).
+          seed:
+            type: integer
+            default: 0
+            description: Seed of the point sampling; frame f of a video uses seed + f.
+  imlop:
+    type: object
+    additionalProperties: false
+    description: IMLOP similarity registration to the CT surface (CT-based evaluation).
+    properties:
+      theta_max_deg:
+        type: number
+        exclusiveMinimum: 0
+        maximum: 180
+        default: 15.0
+        description: Hard bound on the rotation away from the landmark alignment, degrees.
+      scale_bound:
+        type: number
+        minimum: 0
+        exclusiveMaximum: 1
+        default: 0.25
+        description: The scale stays within s0 (1 - a) .. s0 (1 + a) of the landmark scale s0.
+      translation_bound_mm:
+        type: number
+        minimum: 0
+        default: 5.0
+        description: The registered cloud's centroid stays within this distance (mm) of its place after the landmark alignment.
+      max_iterations:
+        type: integer
+        minimum: 1
+        default: 100
+        description: Most IMLOP iterations (match, noise update, outlier test, bounded M step).
+      outlier_chi2:
+        type: number
+        exclusiveMinimum: 0
+        default: 14.16
+        description: A match is an outlier when its squared distance exceeds this times sigma^2 (chi-square, 3 dof, 99.73 %).
+      outlier_angle_sd:
+        type: number
+        exclusiveMinimum: 0
+        default: 3.0
+        description: A match is an outlier when its normal angle exceeds this many circular standard deviations of the vMF fit.
+      min_sigma_mm:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.01
+        description: Floor of the position noise sigma (mm); keeps 1 / sigma^2 finite on noise-free data.
+      max_kappa:
+        type: number
+        exclusiveMinimum: 0
+        default: 100000.0
+        description: Cap of the orientation concentration kappa (Billings' code, 1e5).
+      rotation_tol_deg:
+        type: number
+        exclusiveMinimum: 0
+        default: 0.001
+        description: Converged when the rotation changes less than this (degrees) ...
+      relative_tol:
+        type: number
+        exclusiveMinimum: 0
+        default: 1.0e-5
+        description: ... and scale and centroid change less than this, relative to the scale and to the cloud radius ...
+      converged_iterations:
+        type: integer
+        minimum: 1
+        default: 2
+        description: ... in this many consecutive iterations.
+      m_step_rounds:
+        type: integer
+        minimum: 1
+        default: 3
+        description: Alternations of centroid, rotation and scale inside one bounded M step.
+      max_extrapolation:
+        type: number
+        minimum: 0
+        default: 10.0
+        description: Besl-McKay acceleration; when two successive updates agree in direction, extrapolate by at most this many update lengths (0 turns it off).
+      match_neighbours:
+        type: integer
+        minimum: 1
+        default: 16
+        description: Triangles (nearest centroids around the closest triangle) searched by each oriented match.
