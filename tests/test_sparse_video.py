@@ -1,5 +1,7 @@
 """The sparse-form maps (paper eqs. 3-5) against OpenCV projections, and the on-disk round trip."""
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pandas as pd
@@ -88,3 +90,24 @@ def test_missing_files_are_named(tmp_path):
     (tmp_path / "sparse").mkdir()
     with pytest.raises(FileNotFoundError, match="missing camera.json"):
         load_sparse_video(tmp_path / "sparse")
+
+
+def test_sparse_flow_mask_drops_points_behind_the_other_camera(video):
+    forward = video.cam_from_world.copy()
+    forward[2] = make_pose(np.eye(3), [0.0, 0.0, -20.0])  # camera 2 at world z = 20
+    moved = replace(video, cam_from_world=forward)
+    depth, weight, flow = reference_maps(moved, 0, 2)
+    points = moved.points.set_index("point")
+    behind = 0
+    expected = np.zeros_like(weight)
+    for row in moved.observations[moved.observations["frame_pos"] == 0].itertuples():
+        u, v = int(np.rint(row.u)), int(np.rint(row.v))
+        if depth[v, u] != row.depth:
+            continue  # another, nearer point holds this pixel
+        z_k = points.loc[row.point, "z"] - 20.0
+        behind += z_k <= 0
+        if z_k > 0 and np.abs(flow[:, v, u]).max() <= 1.0:
+            expected[v, u] = weight[v, u]
+    assert behind > 50
+    np.testing.assert_allclose(moved.sparse_flow_mask(0, 2), expected, rtol=1e-6)
+    np.testing.assert_allclose(video.sparse_flow_mask(0, 1), video.soft_mask(0), rtol=1e-6)

@@ -12,6 +12,8 @@ The tensors of one pair (float32; B is added by the DataLoader)::
     sparse_depth_j, sparse_depth_k (1, H, W) Z^s (eq. 3), 0 where no point projects
     soft_mask_j, soft_mask_k      (1, H, W)  M (eq. 5)
     sparse_flow_jk, sparse_flow_kj (2, H, W) F^s_{j,k}, F^s_{k,j} (eq. 4), normalised by (W, H)
+    flow_mask_jk, flow_mask_kj    (1, H, W)  M_j, M_k where the sparse flow to the other frame
+                                             is usable (SparseVideo.sparse_flow_mask)
     fov_mask                      (1, H, W)  1 inside the field of view
     K                             (3, 3)     intrinsics
     T_k_from_j, T_j_from_k        (4, 4)     relative poses
@@ -120,6 +122,8 @@ class PairDataset(Dataset):
             "soft_mask_k": video.soft_mask(k)[None],
             "sparse_flow_jk": video.sparse_flow(j, k),
             "sparse_flow_kj": video.sparse_flow(k, j),
+            "flow_mask_jk": video.sparse_flow_mask(j, k)[None],
+            "flow_mask_kj": video.sparse_flow_mask(k, j)[None],
             "fov_mask": video.mask[None],
             "K": video.K,
             "T_k_from_j": T_k_from_j,

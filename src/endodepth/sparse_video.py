@@ -127,17 +127,37 @@ class SparseVideo:
         flat, rows, _, _ = self._per_frame[j]
         return self._scatter(flat, self.points["weight"].to_numpy()[rows])[0]
 
+    def _flow(self, j: int, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Flat pixels, normalised flows ``(P, 2)`` and depths in frame k of frame j's points."""
+        flat, rows, uv_j, _ = self._per_frame[j]
+        cam_k_points = self._xyz[rows] @ self.cam_from_world[k, :3, :3].T
+        uv_k, z_k = project(cam_k_points + self.cam_from_world[k, :3, 3], self.K)
+        with np.errstate(invalid="ignore"):
+            flow = (uv_k - uv_j) / np.array([self.width, self.height])
+        return flat, np.nan_to_num(flow, nan=0.0, posinf=0.0, neginf=0.0), z_k
+
     def sparse_flow(self, j: int, k: int) -> np.ndarray:
         """Sparse flow map F^s_{j,k} (eq. 4): ``(2, H, W)`` float32, normalised by (W, H).
 
         The flow at a point's pixel in frame j is its projection in frame k minus its
         projection in frame j; its visibility in frame k is not required (as in the paper).
         """
-        flat, rows, uv_j, _ = self._per_frame[j]
-        cam_k_points = self._xyz[rows] @ self.cam_from_world[k, :3, :3].T
-        uv_k, _ = project(cam_k_points + self.cam_from_world[k, :3, 3], self.K)
-        flow = (uv_k - uv_j) / np.array([self.width, self.height])
+        flat, flow, _ = self._flow(j, k)
         return self._scatter(flat, flow.T, channels=2)
+
+    def sparse_flow_mask(self, j: int, k: int, max_flow: float = 1.0) -> np.ndarray:
+        """The soft mask M_j (eq. 5) restricted to the points whose flow to frame k is usable.
+
+        ``(H, W)`` float32. A point counts when it lies in front of camera k and moves by at
+        most ``max_flow`` image sizes: near camera k's image plane the projection (and so
+        F^s_{j,k}) diverges, and one such point would outweigh all others in the L1 loss of
+        eq. 10. The paper does not say; with forward camera motion in a narrow passage,
+        points on the walls beside frame j often pass behind frame k's camera.
+        """
+        flat, flow, z_k = self._flow(j, k)
+        usable = (z_k > 0) & (np.abs(flow).max(axis=1) <= max_flow)
+        weights = self.points["weight"].to_numpy()[self._per_frame[j][1]] * usable
+        return self._scatter(flat, weights)[0]
 
 
 def save_sparse_video(folder: str | Path, video: SparseVideo) -> None:

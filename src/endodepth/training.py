@@ -169,8 +169,8 @@ class SiameseLoss(torch.nn.Module):
             self.flow(depth_k, K, T_j_from_k),
             batch["sparse_flow_jk"],
             batch["sparse_flow_kj"],
-            batch["soft_mask_j"],
-            batch["soft_mask_k"],
+            batch["flow_mask_jk"],
+            batch["flow_mask_kj"],
         )
         mask = batch["fov_mask"]
         _, warped_kj, valid_jk = self.warping(depth_j, depth_k, mask, K, T_k_from_j)
