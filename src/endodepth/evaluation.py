@@ -200,7 +200,7 @@ def dense_truth_evaluation(
 
 def load_grid(calibration: str | Path, undistorted: str | Path, video: SparseVideo) -> Grid:
     """The grid of ``video`` from the calibrate and undistort stages' files."""
-    return Grid.of_video(load_calibration(calibration), read_undistorted(undistorted).K, video)
+    return Grid.of_video(load_calibration(calibration), read_undistorted(undistorted).K(), video)
 
 
 def load_truth_on_grid(

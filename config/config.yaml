@@ -1,0 +1,137 @@
+# Default configuration: the embedded synthetic dataset, sized for a 2-core CPU.
+# Every key is documented in workflow/schemas/config.schema.yaml.
+videos: config/videos.tsv
+
+folds:
+  test: [patient4]
+  validation: [cadaver1]
+
+synthetic:
+  seed: 20190101
+  frames: 100
+  width: 320
+  height: 288
+  fps: 25.0
+  mean_step_mm: 0.15
+  calibration_frames: 48
+  landmark_frames: 20
+  landmarks_per_frame: 4
+  landmark_pixel_noise_px: 1.5
+  landmark_surface_noise_mm: 0.5
+
+calibration:
+  board:
+    inner_corners: [9, 6]
+    square_mm: 2.0
+  detector: classic
+  frame_step: 1
+  min_views: 8
+  max_views: 40
+  fix_k3: true
+  fix_tangential: false
+
+undistort:
+  frame_step: 1
+  mask_threshold: 12
+  mask_erosion_px: 3
+
+sfm:
+  peak_threshold: 0.004
+  max_num_features: 4096
+  first_octave: -1
+  mask_margin_px: 5
+  overlap: 10
+  quadratic_overlap: true
+  min_num_matches: 15
+  seed: 0
+  attempts: 3
+  min_registered_fraction: 0.95
+  max_reprojection_error_px: 1.0
+  min_mean_track_length: 4.0
+  max_step_ratio: 10.0
+  fail_registered_fraction: 0.5
+
+filter_points:
+  methods: [statistical]
+  neighbours: 20
+  std_ratio: 2.0
+  keep_fraction: 0.99
+
+visibility:
+  range: 30
+
+sparse_data:
+  height: 96
+  width: 128
+  soft_mask: soft
+  count: track
+
+# CPU-sized FC-DenseNet (paper and authors' code: first_channels 48, growth 12, 5 x 4 layers,
+# bottleneck 4; see config/paper.yaml). Output `abs` as in the authors' code: with the paper's
+# linear output, training on the default data was unstable (validation SFL 0.09-5.2 across
+# epochs: near-zero predictions blow up the Depth Scaling ratio of eq. 6); with `abs` it fell
+# steadily (docs/training.md).
+model:
+  first_channels: 32
+  growth: 12
+  down_layers: [2, 2, 2, 2, 2]
+  bottleneck_layers: 2
+  up_layers: [2, 2, 2, 2, 2]
+  output: abs
+
+# Sized to train within ~8 minutes on 2 CPU cores (paper values: config/paper.yaml).
+training:
+  seed: 0
+  device: auto
+  epochs: 16
+  pairs_per_epoch: 256
+  validation_pairs: 64
+  batch_size: 8
+  frame_interval: [5, 30]
+  min_points: 10
+  augment: true
+  lambda_1: 20.0
+  lambda_2_before: 0.1
+  lambda_2_after: 5.0
+  lambda_2_switch_epoch: 3
+  consistency: paper
+  depth_scaling_epsilon: 1.0e-8
+  depth_scaling_min_relative_depth: null
+  warp_mask_threshold: 0.9
+  lr_min: 1.0e-4
+  lr_max: 1.0e-3
+  lr_half_cycle_steps: 40
+  momentum: 0.9
+  grad_clip_norm: 10.0
+  channels_last: true
+  autocast: auto
+  num_workers: 1
+  log_every_s: 30
+
+evaluation:
+  method: sfl+dcl
+  prediction:
+    batch_size: 8
+    epsilon: 1.0e-8
+    min_relative_depth: 0.0
+  dense_truth:
+    max_depth_mm: null
+  ct:
+    n_points: 3000
+    seed: 0
+
+imlop:
+  theta_max_deg: 15.0
+  scale_bound: 0.25
+  translation_bound_mm: 5.0
+  max_iterations: 100
+  outlier_chi2: 14.16
+  outlier_angle_sd: 3.0
+  min_sigma_mm: 0.01
+  max_kappa: 100000.0
+  rotation_tol_deg: 0.001
+  relative_tol: 1.0e-5
+  converged_iterations: 2
+  m_step_rounds: 3
+  max_extrapolation: 10.0
+  match_neighbours: 16
