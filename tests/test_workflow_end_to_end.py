@@ -109,7 +109,7 @@ def test_changed_evaluation_parameter_reruns_only_that_evaluation(workdir):
     config["evaluation"]["ct"]["n_points"] = 400
     changed = workdir / "config/changed.yaml"
     changed.write_text(yaml.safe_dump(config))
-    command = ["-n", "--configfile", str(changed), "results/fold_p3/eval.csv"]
-    dry = snakemake(workdir, *command, "results/report/report.md")
+    targets = ["results/fold_p3/eval.csv", "results/report/report.md"]
+    dry = snakemake(workdir, *targets, "-n", "--configfile", str(changed))
     assert dry.returncode == 0, dry.stderr[-2000:]
     assert scheduled_jobs(dry) == {"evaluate_ct", "evaluate", "report"}
