@@ -4,7 +4,7 @@ Generates one subject with the default config into a temporary folder on one cor
 seconds of each part (anatomy, texture, rendering, encoding, calibration video, landmarks,
 truth, contact sheet), frames per second and the size of the files.
 
-    OMP_NUM_THREADS=1 python benchmarks/synthesize.py [subject]
+    OMP_NUM_THREADS=1 python bench/synthesize.py [subject]
 """
 
 from __future__ import annotations

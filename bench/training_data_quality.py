@@ -15,7 +15,7 @@ calibrate .. sparse_data with the truth and prints one row per video:
 
 Run from the workflow's working directory after the stages ran::
 
-    python benchmarks/training_data_quality.py --sheet config/videos.tsv --out \
+    python bench/training_data_quality.py --sheet config/videos.tsv --out \
         benchmarks/training_data_quality.tsv
 
 Truth is read here only, never by a stage.

@@ -1,7 +1,7 @@
 """Benchmark of the full training step: pairs per second and the share of time waiting for data.
 
-    python benchmarks/training_step.py                      # default and paper config
-    python benchmarks/training_step.py --configs config/config.yaml --steps 20
+    python bench/training_step.py                      # default and paper config
+    python bench/training_step.py --configs config/config.yaml --steps 20
 
 For each config it builds the fold's training data loader (DataLoader workers as configured),
 the network, layers, losses and optimizer exactly as training does, runs ``--warmup`` steps,

@@ -1,6 +1,6 @@
 """Per-rule wall and CPU times of a pipeline run, from Snakemake's benchmark files.
 
-    python benchmarks/pipeline_times.py [benchmarks]
+    python bench/pipeline_times.py [benchmarks]
 
 Reads every ``benchmarks/<rule>/**.tsv`` written by the rules' ``benchmark:`` directive and
 prints one line per rule: jobs, total and largest wall seconds, total CPU seconds.
