@@ -83,7 +83,7 @@ model:
 training:
   seed: 0
   device: auto
-  epochs: 16
+  epochs: 12
   pairs_per_epoch: 256
   validation_pairs: 64
   batch_size: 8

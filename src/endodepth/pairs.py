@@ -165,7 +165,11 @@ def _worker_init(_: int) -> None:
 def make_loader(
     dataset: PairDataset, sampler: Sampler[int], batch_size: int, num_workers: int, pin: bool
 ) -> DataLoader:
-    """DataLoader of pair batches, workers prefetching ahead of the training step."""
+    """DataLoader of pair batches, workers prefetching ahead of the training step.
+
+    Workers are spawned, not forked: a fork after OpenCV's or OpenMP's thread pools have run
+    in the parent can deadlock the worker (seen in the test suite).
+    """
     return DataLoader(
         dataset,
         batch_size=batch_size,
@@ -174,5 +178,6 @@ def make_loader(
         persistent_workers=num_workers > 0,
         prefetch_factor=4 if num_workers > 0 else None,
         worker_init_fn=_worker_init if num_workers > 0 else None,
+        multiprocessing_context="spawn" if num_workers > 0 else None,
         pin_memory=pin,
     )

@@ -17,7 +17,7 @@ rule train:
         "benchmarks/train/{patient}.tsv"
     conda:
         "../../envs/endodepth.yaml"
-    threads: 2
+    threads: 1
     resources:
         mem_mb=8000,
         runtime=60,
