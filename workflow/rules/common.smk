@@ -77,10 +77,6 @@ def camera_calibration_video(wildcards):
     return videos.loc[videos["camera"] == wildcards.camera, "calibration_video"].iloc[0]
 
 
-def video_file(wildcards):
-    return video_row(wildcards)["video_file"]
-
-
 def video_calibration(wildcards):
     return f"results/cameras/{video_row(wildcards)['camera']}/calibration.json"
 

@@ -3,7 +3,7 @@
 
 rule undistort:
     input:
-        video=video_file,
+        video=sheet_file("video_file"),
         calibration=video_calibration,
     output:
         directory("results/videos/{video}/undistorted"),

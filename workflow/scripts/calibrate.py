@@ -3,14 +3,10 @@
 import logging
 
 from endodepth.calibration import calibrate_camera, save_calibration
+from endodepth.rule_log import log_to
 from endodepth.video import read_frames
 
-logging.basicConfig(
-    filename=snakemake.log[0],
-    filemode="w",
-    level=logging.INFO,
-    format="%(asctime)s %(name)s %(message)s",
-)
+log_to(snakemake.log[0])
 settings = snakemake.params.calibration
 video = snakemake.input.video
 try:

@@ -5,8 +5,9 @@ import logging
 import pandas as pd
 
 from endodepth.evaluation import summarise
+from endodepth.rule_log import log_to
 
-logging.basicConfig(filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(message)s")
+log_to(snakemake.log[0])
 per_frame = pd.concat([pd.read_parquet(path) for path in snakemake.input], ignore_index=True)
 per_frame.insert(0, "fold", f"fold_{snakemake.wildcards.patient}")
 per_frame.to_parquet(snakemake.output.per_frame, index=False)

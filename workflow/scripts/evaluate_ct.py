@@ -1,7 +1,5 @@
 """CT-based evaluation of one test video: IMLOP registration of the landmark frames (Fig. 4)."""
 
-import logging
-
 import cv2  # noqa: F401  (before anything that may load pycolmap)
 import pandas as pd
 
@@ -9,9 +7,10 @@ from endodepth.ct_evaluation import read_surface, write_registered_clouds
 from endodepth.evaluation import ct_evaluation, load_grid, load_truth_on_grid
 from endodepth.imlop import ImlopOptions
 from endodepth.prediction import load_predictions
+from endodepth.rule_log import log_to
 from endodepth.sparse_video import load_sparse_video
 
-logging.basicConfig(filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(message)s")
+log_to(snakemake.log[0])
 predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
 grid = load_grid(snakemake.input.calibration, snakemake.input.undistorted, video)

@@ -6,9 +6,10 @@ import cv2  # noqa: F401  (before anything that may load pycolmap)
 
 from endodepth.evaluation import dense_truth_evaluation, load_grid, load_truth_on_grid
 from endodepth.prediction import load_predictions
+from endodepth.rule_log import log_to
 from endodepth.sparse_video import load_sparse_video
 
-logging.basicConfig(filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(message)s")
+log_to(snakemake.log[0])
 predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
 grid = load_grid(snakemake.input.calibration, snakemake.input.undistorted, video)

@@ -6,15 +6,11 @@ import os
 import cv2  # noqa: F401  (cv2 before pycolmap, see docs/training-data.md)
 
 from endodepth.point_filter import filter_points
+from endodepth.rule_log import log_to
 from endodepth.sfm import read_model
 from endodepth.undistortion import read_undistorted
 
-logging.basicConfig(
-    filename=snakemake.log[0],
-    filemode="w",
-    level=logging.INFO,
-    format="%(asctime)s %(name)s %(message)s",
-)
+log_to(snakemake.log[0])
 settings = snakemake.params.filter_points
 try:
     model = read_model(snakemake.input.model)

@@ -4,9 +4,10 @@ import logging
 from pathlib import Path
 
 from endodepth.prediction import load_predictions, write_point_cloud
+from endodepth.rule_log import log_to
 from endodepth.sparse_video import load_sparse_video
 
-logging.basicConfig(filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(message)s")
+log_to(snakemake.log[0])
 predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
 folder = Path(snakemake.output[0])

@@ -1,16 +1,15 @@
 """Predict the depth of every registered frame of one video with a fold's model."""
 
-import logging
-
 import cv2  # noqa: F401  (before anything that may load pycolmap; see the README)
 import torch
 
 from endodepth.model import load_model
 from endodepth.prediction import predict_video
+from endodepth.rule_log import log_to
 from endodepth.sparse_video import load_sparse_video
 from endodepth.training import resolve_device
 
-logging.basicConfig(filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(message)s")
+log_to(snakemake.log[0])
 torch.set_num_threads(snakemake.threads)
 options = snakemake.params.prediction
 device = resolve_device(snakemake.params.device)

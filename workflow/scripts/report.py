@@ -18,9 +18,10 @@ from endodepth.report import (
     training_curves_figure,
     training_data_tables,
 )
+from endodepth.rule_log import log_to
 from endodepth.sparse_video import load_sparse_video
 
-logging.basicConfig(filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(message)s")
+log_to(snakemake.log[0])
 inputs, params = snakemake.input, snakemake.params
 folds = [
     FoldFiles(f"fold_{p}", Path(s), Path(f), Path(c))

@@ -5,15 +5,11 @@ import os
 
 import pandas as pd
 
+from endodepth.rule_log import log_to
 from endodepth.sfm import read_model
 from endodepth.visibility import smooth_visibility
 
-logging.basicConfig(
-    filename=snakemake.log[0],
-    filemode="w",
-    level=logging.INFO,
-    format="%(asctime)s %(name)s %(message)s",
-)
+log_to(snakemake.log[0])
 try:
     model = read_model(snakemake.input.model)
     points = pd.read_parquet(snakemake.input.points)

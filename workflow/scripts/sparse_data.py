@@ -6,17 +6,13 @@ import os
 import cv2  # noqa: F401  (cv2 before pycolmap, see docs/training-data.md)
 import pandas as pd
 
+from endodepth.rule_log import log_to
 from endodepth.sfm import read_model
 from endodepth.sparse_data import build_sparse_video, sparse_statistics
 from endodepth.sparse_video import save_sparse_video
 from endodepth.undistortion import read_undistorted
 
-logging.basicConfig(
-    filename=snakemake.log[0],
-    filemode="w",
-    level=logging.INFO,
-    format="%(asctime)s %(name)s %(message)s",
-)
+log_to(snakemake.log[0])
 settings = snakemake.params.sparse_data
 try:
     undistorted = read_undistorted(snakemake.input.undistorted)

@@ -3,12 +3,11 @@
 import logging
 from pathlib import Path
 
+from endodepth.rule_log import log_to
 from endodepth.synthetic.checkerboard import Board
 from endodepth.synthetic.dataset import OUTPUTS, SyntheticConfig, synthesize_subject
 
-logging.basicConfig(
-    filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(name)s %(message)s"
-)
+log_to(snakemake.log[0])
 folder = Path(snakemake.output.video).parent
 expected = {folder / name for name in OUTPUTS} | {folder / "truth"}
 declared = {Path(path) for path in snakemake.output}

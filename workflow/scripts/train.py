@@ -6,11 +6,10 @@ from pathlib import Path
 import torch
 
 from endodepth.model import ModelConfig
+from endodepth.rule_log import log_to
 from endodepth.training import TrainingOptions, TrainingOutputs, train
 
-logging.basicConfig(
-    filename=snakemake.log[0], level=logging.INFO, format="%(asctime)s %(name)s %(message)s"
-)
+log_to(snakemake.log[0])
 try:
     torch.set_num_threads(snakemake.threads)
     fold = Path(snakemake.output.model).parent

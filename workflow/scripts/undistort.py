@@ -3,15 +3,11 @@
 import logging
 
 from endodepth.calibration import load_calibration
+from endodepth.rule_log import log_to
 from endodepth.undistortion import raw_fov_mask, write_undistorted
 from endodepth.video import read_frames
 
-logging.basicConfig(
-    filename=snakemake.log[0],
-    filemode="w",
-    level=logging.INFO,
-    format="%(asctime)s %(name)s %(message)s",
-)
+log_to(snakemake.log[0])
 settings = snakemake.params.undistort
 video = snakemake.input.video
 step = settings["frame_step"]
