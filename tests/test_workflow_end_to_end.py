@@ -7,24 +7,16 @@ changed evaluation parameter reruns only the evaluation it belongs to.
 
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import pandas as pd
 import pytest
 import yaml
+from workflow_runner import REPOSITORY, snakemake
 
-REPOSITORY = Path(__file__).resolve().parents[1]
 SUBJECTS = {"p1": "train", "p2": "train", "p3": "test", "c1": "validation"}
 
 pytestmark = pytest.mark.slow
-
-
-def snakemake(workdir: Path, *arguments: str) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "snakemake", "-s", str(REPOSITORY / "Snakefile")]
-    command += ["--directory", str(workdir), "--configfile", str(workdir / "config/config.yaml")]
-    command += ["--cores", "2", *arguments]
-    return subprocess.run(command, capture_output=True, text=True, cwd=workdir, timeout=1200)
 
 
 def tiny_config() -> dict:

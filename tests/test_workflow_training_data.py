@@ -5,8 +5,6 @@ reruns its stage and what follows only, and that bad videos stop only their own 
 message naming the file and the cause (``--keep-going`` finishes the rest).
 """
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,22 +12,15 @@ import pandas as pd
 import pytest
 import yaml
 from training_data_scene import render_checkerboard, render_terrain
+from workflow_runner import REPOSITORY, snakemake
 
 from endodepth.sparse_video import load_sparse_video
 from endodepth.video import write_video
 
-REPOSITORY = Path(__file__).resolve().parents[1]
 STAGES = ["undistort", "sfm", "filter_points", "smooth_visibility", "sparse_data"]
 SHEET_HEADER = "video\tpatient\tcamera\tcalibration_video\tvideo_file\n"
 
 pytestmark = pytest.mark.slow
-
-
-def snakemake(workdir: Path, *arguments: str) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "snakemake", "-s", str(REPOSITORY / "Snakefile")]
-    command += ["--directory", str(workdir), "--configfile", str(workdir / "config/config.yaml")]
-    command += ["--cores", "2", *arguments]
-    return subprocess.run(command, capture_output=True, text=True, cwd=workdir, timeout=600)
 
 
 def write_sheet(workdir: Path, rows: list[str]) -> None:
