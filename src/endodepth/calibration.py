@@ -18,6 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from endodepth.camera import lens_description
+
 __all__ = [
     "Calibration",
     "CalibrationError",
@@ -62,19 +64,7 @@ class Calibration:
 
     def to_dict(self) -> dict:
         """JSON-ready description (the ``calibration.json`` format of docs/training-data.md)."""
-        return {
-            "model": "OPENCV radial-tangential",
-            "pixel_convention": "OpenCV: centre of the top-left pixel at (0, 0)",
-            "width": self.width,
-            "height": self.height,
-            "K": {
-                "fx": float(self.K[0, 0]),
-                "fy": float(self.K[1, 1]),
-                "cx": float(self.K[0, 2]),
-                "cy": float(self.K[1, 2]),
-            },
-            "distortion": [float(d) for d in self.distortion],
-            "distortion_order": ["k1", "k2", "p1", "p2", "k3"],
+        return lens_description(self.width, self.height, self.K, self.distortion) | {
             "rms_px": self.rms_px,
             "views_used": self.views_used,
             "boards_found": self.boards_found,

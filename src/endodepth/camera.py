@@ -19,6 +19,7 @@ __all__ = [
     "Camera",
     "distort",
     "fov_mask",
+    "lens_description",
     "pixel_rays",
     "project_points",
     "undistort",
@@ -49,16 +50,8 @@ class Camera:
 
     def to_dict(self) -> dict:
         """JSON-ready description (the ``truth/camera.json`` format, see docs/synthetic.md)."""
-        return {
-            "model": "OPENCV radial-tangential",
-            "pixel_convention": "OpenCV: centre of the top-left pixel at (0, 0)",
-            "width": self.width,
-            "height": self.height,
-            "K": {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy},
-            "distortion": list(self.distortion),
-            "distortion_order": ["k1", "k2", "p1", "p2", "k3"],
-            "fov": {"cu": self.fov_centre[0], "cv": self.fov_centre[1], "radius": self.fov_radius},
-        }
+        fov = {"cu": self.fov_centre[0], "cv": self.fov_centre[1], "radius": self.fov_radius}
+        return lens_description(self.width, self.height, self.K, self.distortion) | {"fov": fov}
 
     @classmethod
     def from_dict(cls, description: dict) -> Camera:
@@ -75,6 +68,25 @@ class Camera:
             fov_centre=(float(fov["cu"]), float(fov["cv"])),
             fov_radius=float(fov["radius"]),
         )
+
+
+def lens_description(width: int, height: int, K: np.ndarray, distortion) -> dict:
+    """The JSON description of an image size, ``K: (3, 3)`` and ``[k1, k2, p1, p2, k3]``
+    shared by ``truth/camera.json`` and the calibrate stage's ``calibration.json``."""
+    return {
+        "model": "OPENCV radial-tangential",
+        "pixel_convention": "OpenCV: centre of the top-left pixel at (0, 0)",
+        "width": int(width),
+        "height": int(height),
+        "K": {
+            "fx": float(K[0, 0]),
+            "fy": float(K[1, 1]),
+            "cx": float(K[0, 2]),
+            "cy": float(K[1, 2]),
+        },
+        "distortion": [float(d) for d in distortion],
+        "distortion_order": ["k1", "k2", "p1", "p2", "k3"],
+    }
 
 
 def distort(xy: np.ndarray, distortion: np.ndarray) -> np.ndarray:
