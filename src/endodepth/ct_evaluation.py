@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +19,7 @@ import numpy as np
 import trimesh
 from scipy import ndimage
 
+from endodepth.atomic import atomic_path
 from endodepth.geometry import backproject, rotation_angle_deg, transform, umeyama
 from endodepth.imlop import ImlopOptions, ImlopResult, Similarity, Surface, register
 
@@ -267,7 +267,5 @@ def write_registered_clouds(
         "initial_ct_from_cam": np.stack([r.initial.matrix() for r in results]),
         "residual_mm": np.array([r.residual_mm for r in results]),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npz", delete=False) as handle:
-        np.savez_compressed(handle, **arrays)
-    os.replace(handle.name, path)
+    with atomic_path(path) as temporary:
+        np.savez_compressed(temporary, **arrays)

@@ -15,7 +15,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import os
 import shutil
 import time
 from collections.abc import Sequence
@@ -26,6 +25,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from endodepth.atomic import atomic_path
 from endodepth.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
 from endodepth.losses import DepthConsistencyLoss, LambdaSchedule, SparseFlowLoss, overall_loss
 from endodepth.model import FCDenseNet, ModelConfig, parameter_count
@@ -279,16 +279,13 @@ def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch
 
 
 def _save_atomic(obj: dict, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def _copy_atomic(source: Path, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    shutil.copyfile(source, tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        shutil.copyfile(source, tmp)
 
 
 def _load_videos(folders: Sequence[str | Path]) -> list[SparseVideo]:
@@ -345,18 +342,14 @@ def plot_curves(history: pd.DataFrame, path: Path) -> None:
         axis.set_yscale("log")
         axis.grid(alpha=0.3)
     axes[0].legend()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    figure.savefig(tmp, dpi=100)
+    with atomic_path(path) as tmp:
+        figure.savefig(tmp, dpi=100)
     plt.close(figure)
-    os.replace(tmp, path)
 
 
 def _write_curves(history: pd.DataFrame, outputs: TrainingOutputs) -> None:
-    outputs.curves_csv.parent.mkdir(parents=True, exist_ok=True)
-    tmp = outputs.curves_csv.with_name(f".{outputs.curves_csv.name}.tmp")
-    history.to_csv(tmp, index=False)
-    os.replace(tmp, outputs.curves_csv)
+    with atomic_path(outputs.curves_csv) as tmp:
+        history.to_csv(tmp, index=False)
     plot_curves(history, outputs.curves_png)
 
 

@@ -1,10 +1,10 @@
 """Rule filter_points: the points table of one video with per-filter inlier flags."""
 
 import logging
-import os
 
 import cv2  # noqa: F401  (cv2 before pycolmap, see docs/training-data.md)
 
+from endodepth.atomic import atomic_path
 from endodepth.point_filter import filter_points
 from endodepth.rule_log import log_to
 from endodepth.sfm import read_model
@@ -23,8 +23,8 @@ try:
         std_ratio=settings["std_ratio"],
         keep_fraction=settings["keep_fraction"],
     )
-    points.to_parquet(snakemake.output[0] + ".tmp", index=False)
-    os.replace(snakemake.output[0] + ".tmp", snakemake.output[0])
+    with atomic_path(snakemake.output[0]) as table:
+        points.to_parquet(table, index=False)
     flags = points.filter(like="inlier").mean()
     logging.info("%d points; inlier fractions: %s", len(points), flags.round(4).to_dict())
 except Exception:

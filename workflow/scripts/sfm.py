@@ -6,6 +6,7 @@ COLMAP's own log (glog, on stderr) is sent to the rule's log file. cv2 is not im
 import logging
 import os
 
+from endodepth.atomic import atomic_path
 from endodepth.sfm import SfmOptions, reconstruct
 from endodepth.undistortion import read_undistorted
 
@@ -25,8 +26,8 @@ try:
         threads=snakemake.threads,
         source=folder,
     )
-    quality.to_csv(snakemake.output.quality + ".tmp", sep="\t", index=False)
-    os.replace(snakemake.output.quality + ".tmp", snakemake.output.quality)
+    with atomic_path(snakemake.output.quality) as table:
+        quality.to_csv(table, sep="\t", index=False)
 except Exception:
     logging.exception("SfM of %s failed", folder)
     raise

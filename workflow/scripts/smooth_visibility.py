@@ -1,10 +1,10 @@
 """Rule smooth_visibility: smoothed visibility of one video's inlier points."""
 
 import logging
-import os
 
 import pandas as pd
 
+from endodepth.atomic import atomic_path
 from endodepth.rule_log import log_to
 from endodepth.sfm import read_model
 from endodepth.visibility import smooth_visibility
@@ -19,8 +19,8 @@ try:
         observed, len(model.frame_index), snakemake.params.visibility["range"]
     )
     visibility.insert(1, "frame", model.frame_index[visibility["frame_pos"].to_numpy()])
-    visibility.to_parquet(snakemake.output[0] + ".tmp", index=False)
-    os.replace(snakemake.output[0] + ".tmp", snakemake.output[0])
+    with atomic_path(snakemake.output[0]) as table:
+        visibility.to_parquet(table, index=False)
     logging.info("%d observations smoothed to %d", len(observed), len(visibility))
 except Exception:
     logging.exception("visibility smoothing of %s failed", snakemake.input.model)

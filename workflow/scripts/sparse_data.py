@@ -1,11 +1,11 @@
 """Rule sparse_data: the sparse-form training data and statistics of one video."""
 
 import logging
-import os
 
 import cv2  # noqa: F401  (cv2 before pycolmap, see docs/training-data.md)
 import pandas as pd
 
+from endodepth.atomic import atomic_path
 from endodepth.rule_log import log_to
 from endodepth.sfm import read_model
 from endodepth.sparse_data import build_sparse_video, sparse_statistics
@@ -31,12 +31,12 @@ try:
         soft_mask=settings["soft_mask"],
         count=settings["count"],
     )
-    save_sparse_video(snakemake.output.sparse + ".tmp", video)
-    os.replace(snakemake.output.sparse + ".tmp", snakemake.output.sparse)
+    with atomic_path(snakemake.output.sparse) as folder:
+        save_sparse_video(folder, video)
     stats = sparse_statistics(video, sfm_points=len(model.points))
     stats = {"video": snakemake.wildcards.video, **stats}
-    pd.DataFrame([stats]).to_csv(snakemake.output.stats + ".tmp", sep="\t", index=False)
-    os.replace(snakemake.output.stats + ".tmp", snakemake.output.stats)
+    with atomic_path(snakemake.output.stats) as table:
+        pd.DataFrame([stats]).to_csv(table, sep="\t", index=False)
     logging.info("%s", stats)
 except Exception:
     logging.exception("sparse data of %s failed", snakemake.input.model)

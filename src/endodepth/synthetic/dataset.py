@@ -12,14 +12,13 @@ import logging
 import os
 import time
 import zlib
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from endodepth.atomic import atomic_path
 from endodepth.synthetic.anatomy import make_anatomy, write_ply
 from endodepth.synthetic.checkerboard import Board, calibration_video
 from endodepth.synthetic.contact_sheet import contact_sheet
@@ -87,18 +86,6 @@ def subject_generators(seed: int, subject: str) -> dict[str, np.random.Generator
     }
 
 
-@contextmanager
-def _atomic(path: Path) -> Iterator[Path]:
-    """Yield a temporary sibling of ``path`` (same suffix) and move it onto ``path`` on success."""
-    temporary = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    try:
-        yield temporary
-        os.replace(temporary, path)
-    finally:
-        if temporary.exists():
-            temporary.unlink()
-
-
 class _Progress:
     """Periodic log lines with rates."""
 
@@ -131,7 +118,7 @@ def synthesize_subject(
         clock = now
 
     anatomy = make_anatomy(rng["anatomy"])
-    with _atomic(folder / "ct_surface.ply") as path:
+    with atomic_path(folder / "ct_surface.ply") as path:
         write_ply(str(path), anatomy.vertices, anatomy.triangles)
     log.info(
         "%s: cavity %.0f mm long, %d triangles", subject, anatomy.length, len(anatomy.triangles)
@@ -157,7 +144,7 @@ def synthesize_subject(
         progress.update(index + 1)
     frames = np.stack(frames)
     lap("render video")
-    with _atomic(folder / "video.mp4") as path:
+    with atomic_path(folder / "video.mp4") as path:
         write_video(path, frames, config.fps)
     lap("encode video")
 
@@ -168,7 +155,7 @@ def synthesize_subject(
         rng["calibration_poses"],
         rng["calibration_noise"],
     )
-    with _atomic(folder / "calibration.mp4") as path:
+    with atomic_path(folder / "calibration.mp4") as path:
         write_video(path, calibration, config.fps)
     lap("calibration video")
 
@@ -182,7 +169,7 @@ def synthesize_subject(
         config.landmark_pixel_noise_px,
         config.landmark_surface_noise_mm,
     )
-    with _atomic(folder / "landmarks.csv") as path:
+    with atomic_path(folder / "landmarks.csv") as path:
         landmarks.to_csv(path, index=False, float_format="%.4f")
     lap("landmarks")
 
@@ -209,7 +196,7 @@ def synthesize_subject(
         calibration,
         landmarks,
     )
-    with _atomic(folder / "contact_sheet.png") as path:
+    with atomic_path(folder / "contact_sheet.png") as path:
         if not cv2.imwrite(str(path), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
             raise OSError(f"cannot write the contact sheet {path}")
     lap("contact sheet")
