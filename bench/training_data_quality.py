@@ -9,7 +9,9 @@ calibrate .. sparse_data with the truth and prints one row per video:
   global scale; share of the filtered points' own observations that reproject (stored poses)
   inside the field-of-view mask;
 - sparse data: median error (px, training resolution) of the sparse flow F^s_{j,k} against the
-  flow from true depth and true poses at the same pixels, over frame pairs 5..30 apart;
+  flow from true depth and true poses at the same pixels, over frame pairs 5..30 apart (the
+  paper's frame interval), at the points the Sparse Flow Loss uses; also weighted by the soft
+  mask, as the loss weights them;
 - speed: seconds of each stage from ``benchmarks/<rule>/<video>.tsv`` and the share of all
   stages but SfM (calibration counted once per camera) in the SfM time.
 
@@ -115,20 +117,29 @@ def reprojection_inside_mask(model, points: pd.DataFrame, mask: np.ndarray) -> f
     return float(100 * inside.mean())
 
 
+def weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
+    """The value below which half of the total weight lies."""
+    order = np.argsort(values)
+    cumulative = np.cumsum(weights[order])
+    return float(values[order][np.searchsorted(cumulative, cumulative[-1] / 2)])
+
+
 def flow_errors(sparse, truth, pairs: int = 60, seed: int = 0) -> dict:
     """Median |F^s_{j,k} - F^true_{j,k}| (training pixels) over random pairs 5..30 apart.
 
-    At each pixel of frame j holding a point (the nearest one, as in ``SparseVideo``), the true
-    flow moves the true surface point of that pixel (true depth, true poses). Also per range
-    of frame distances.
+    At each pixel of frame j where the Sparse Flow Loss looks (``SparseVideo.sparse_flow_mask``:
+    a point in front of camera k), the true flow moves the true surface point of that pixel (true
+    depth, true poses). Also weighted by the soft mask M_j, as the loss weights it (eq. 10), and
+    per range of frame distances.
     """
     rng = np.random.default_rng(seed)
     K_inverse = np.linalg.inv(sparse.K)
-    errors, gaps = [], []
+    errors, gaps, weights = [], [], []
     for _ in range(pairs):
         gap = int(rng.integers(5, 31))
         j = int(rng.integers(0, len(sparse) - gap))
         k = j + gap
+        weight = sparse.sparse_flow_mask(j, k)
         obs = sparse.observations[sparse.observations["frame_pos"] == j]
         pixel_u, pixel_v = np.rint(obs["u"]).astype(int), np.rint(obs["v"]).astype(int)
         nearest = (
@@ -145,13 +156,17 @@ def flow_errors(sparse, truth, pairs: int = 60, seed: int = 0) -> dict:
         raw, _ = project_points(rays, truth.camera)
         row_j, row_k = np.searchsorted(truth.frames, sparse.frame_index[[j, k]])
         true_z = sample_depth(truth.depth[row_j], raw[:, 0], raw[:, 1])
-        valid = true_z > 0
+        valid = (true_z > 0) & (weight[pixel_v, pixel_u] > 0)
         T_k_from_j = truth.cam_from_world[row_k] @ invert(truth.cam_from_world[row_j])
         uv_k, _ = project(transform(T_k_from_j, rays[valid] * true_z[valid, None]), sparse.K)
         errors.append(np.linalg.norm(flow[valid] - (uv_k - uv_j[valid]), axis=1))
         gaps.append(np.full(valid.sum(), gap))
-    error, gap = np.concatenate(errors), np.concatenate(gaps)
-    result = {"flow_median_error_px": float(np.median(error))}
+        weights.append(weight[pixel_v[valid], pixel_u[valid]])
+    error, gap, weight = np.concatenate(errors), np.concatenate(gaps), np.concatenate(weights)
+    result = {
+        "flow_median_error_px": float(np.median(error)),
+        "flow_weighted_median_error_px": weighted_median(error, weight),
+    }
     for low, high in [(5, 10), (11, 20), (21, 30)]:
         inside = (gap >= low) & (gap <= high)
         result[f"flow_median_error_px_gap{low}_{high}"] = float(np.median(error[inside]))
@@ -231,6 +246,7 @@ def summarise(table: pd.DataFrame) -> dict:
         "depth_median_relative_error_percent": table["depth_median_relative_error_percent"].max(),
         "reprojected_inside_mask_percent": table["reprojected_inside_mask_percent"].min(),
         "flow_median_error_px": table["flow_median_error_px"].max(),
+        "flow_weighted_median_error_px": table["flow_weighted_median_error_px"].max(),
         "others_share_of_sfm_percent": table["others_share_of_sfm_percent"].max(),
     }
     targets = {
@@ -242,6 +258,7 @@ def summarise(table: pd.DataFrame) -> dict:
         "depth_median_relative_error_percent": worst["depth_median_relative_error_percent"] <= 2.0,
         "reprojected_inside_mask_percent": worst["reprojected_inside_mask_percent"] == 100.0,
         "flow_median_error_px": worst["flow_median_error_px"] < 0.5,
+        "flow_weighted_median_error_px": worst["flow_weighted_median_error_px"] < 0.5,
         "others_share_of_sfm_percent": worst["others_share_of_sfm_percent"] < 15.0,
     }
     return {

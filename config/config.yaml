@@ -18,6 +18,7 @@ synthetic:
   landmarks_per_frame: 4
   landmark_pixel_noise_px: 1.5
   landmark_surface_noise_mm: 0.5
+  landmark_max_depth_ratio: 2.5
 
 calibration:
   board:
@@ -52,10 +53,11 @@ sfm:
   fail_registered_fraction: 0.5
 
 filter_points:
-  methods: [statistical]
+  methods: [statistical, triangulation_angle]
   neighbours: 20
   std_ratio: 2.0
   keep_fraction: 0.99
+  min_triangulation_angle_deg: 5.0
 
 visibility:
   range: 30

@@ -1,4 +1,7 @@
-"""Outlier flags of the sparse cloud: Open3D statistical filter and the photometric filter."""
+"""Outlier flags of the sparse cloud: Open3D statistical filter, the photometric filter and the
+triangulation-angle filter."""
+
+import dataclasses
 
 import numpy as np
 import pandas as pd
@@ -6,7 +9,12 @@ import pytest
 from scipy.spatial import cKDTree
 
 from endodepth.geometry import make_pose
-from endodepth.point_filter import filter_points, mode_window, statistical_inliers
+from endodepth.point_filter import (
+    filter_points,
+    mode_window,
+    statistical_inliers,
+    triangulation_angles,
+)
 from endodepth.sfm import SfmModel
 
 
@@ -87,11 +95,49 @@ def test_photometric_filter_flags_points_too_bright_for_their_depth():
 
 def test_table_keeps_every_point_with_its_flags():
     model, _, images = photometric_model()
-    table = filter_points(model, ["statistical", "photometric"], lambda n: images[0], neighbours=5)
+    methods = ["statistical", "photometric", "triangulation_angle"]
+    table = filter_points(model, methods, lambda n: images[0], neighbours=5)
     assert len(table) == len(model.points)
-    assert list(table.columns[-3:]) == ["inlier_statistical", "inlier_photometric", "inlier"]
-    np.testing.assert_array_equal(
-        table["inlier"], table["inlier_statistical"] & table["inlier_photometric"]
-    )
+    flags = [f"inlier_{name}" for name in methods]
+    assert list(table.columns[-4:]) == [*flags, "inlier"]
+    np.testing.assert_array_equal(table["inlier"], table[flags].all(axis=1))
     with pytest.raises(ValueError, match="unknown point filters"):
         filter_points(model, ["median"])
+
+
+def stereo_model(baseline: float, depths: np.ndarray) -> SfmModel:
+    """Three cameras on the x axis at -b/2, 0, +b/2 looking down +z; points on the z axis."""
+    centres = np.array([[-baseline / 2, 0, 0], [0.0, 0, 0], [baseline / 2, 0, 0]])
+    poses = np.stack([make_pose(np.eye(3), -c) for c in centres])
+    count = len(depths)
+    points = pd.DataFrame({"point": np.arange(count) * 7, "x": 0.0, "y": 0.0, "z": depths})
+    points = points.assign(track_length=3, error_px=0.1)
+    observations = pd.DataFrame(
+        {"frame_pos": np.tile([2, 0, 1], count), "point": np.repeat(points["point"], 3)}
+    ).assign(u=50.0, v=50.0)
+    return SfmModel(
+        frame_index=np.arange(3),
+        image_names=[f"{i:06d}.png" for i in range(3)],
+        cam_from_world=poses,
+        K=np.array([[100.0, 0, 50], [0, 100.0, 50], [0, 0, 1]]),
+        width=100,
+        height=100,
+        points=points,
+        observations=observations,
+    )
+
+
+def test_triangulation_angle_is_the_widest_ray_pair():
+    depths = np.array([1.0, 5.0, 20.0, 100.0])
+    model = stereo_model(2.0, depths)
+    expected = np.degrees(2 * np.arctan2(1.0, depths))  # outer cameras, symmetric about the point
+    np.testing.assert_allclose(triangulation_angles(model), expected, rtol=1e-12)
+    table = filter_points(model, ["triangulation_angle"], min_angle_deg=5.0)
+    np.testing.assert_array_equal(table["inlier"], expected >= 5.0)
+    assert table["inlier"].tolist() == [True, True, True, False]
+
+
+def test_a_point_seen_once_has_no_triangulation_angle():
+    model = stereo_model(2.0, np.array([3.0]))
+    single = dataclasses.replace(model, observations=model.observations.iloc[:1])
+    assert triangulation_angles(single).tolist() == [0.0]

@@ -103,6 +103,9 @@ def test_landmarks_are_on_the_ct_surface_where_the_pixel_looks(small_subject):
         uv, z = project_points(transform(truth.cam_from_world[row.frame], point)[None], camera)
         assert z[0] > 0
         error.append(np.linalg.norm(uv[0] - [row.u, row.v]) * 5.0 / z[0])  # px at 5 mm depth
+        # near, well-lit tissue (the pick noise moves the CT point by about 0.5 mm)
+        view = truth.depth[np.searchsorted(truth.frames, row.frame)]
+        assert z[0] <= SMALL.landmark_max_depth_ratio * np.median(view[view > 0]) + 2.0
     assert 0.2 < np.median(error) < 10.0
 
 

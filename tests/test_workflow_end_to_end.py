@@ -27,7 +27,7 @@ def tiny_config() -> dict:
     config["model"] |= {"first_channels": 16, "down_layers": [1] * 5, "up_layers": [1] * 5}
     config["model"]["bottleneck_layers"] = 1
     config["training"] |= {"epochs": 2, "pairs_per_epoch": 16, "validation_pairs": 8}
-    config["training"] |= {"lambda_2_switch_epoch": 1, "num_workers": 0}
+    config["training"] |= {"lambda_2_switch_epoch": 1, "num_workers": 1}
     config["evaluation"]["ct"]["n_points"] = 500
     return config
 

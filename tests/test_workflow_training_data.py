@@ -56,7 +56,7 @@ def test_outputs_logs_and_benchmarks(workdir):
     quality = pd.read_csv(video / "sfm_quality.tsv", sep="\t")
     assert quality.loc[quality["chosen"], "registered_fraction"].item() >= 0.95
     points = pd.read_parquet(video / "points.parquet")
-    assert {"inlier_statistical", "inlier_photometric", "inlier"} <= set(points.columns)
+    assert {"inlier_statistical", "inlier_triangulation_angle", "inlier"} <= set(points.columns)
     visibility = pd.read_parquet(video / "visibility.parquet")
     assert set(visibility["point"]) <= set(points.loc[points["inlier"], "point"])
     sparse = load_sparse_video(video / "sparse")

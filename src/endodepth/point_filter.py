@@ -1,6 +1,6 @@
 """Removal of extreme outliers from the sparse SfM cloud (paper, "Data Preprocessing").
 
-Two filters, each giving a per-point inlier flag, combined by logical AND:
+Three filters, each giving a per-point inlier flag, combined by logical AND:
 
 - ``statistical`` (default): Open3D's statistical outlier removal, a point is an outlier when its
   mean distance to its ``neighbours`` nearest points exceeds the cloud's mean of that distance by
@@ -11,6 +11,11 @@ Two filters, each giving a per-point inlier flag, combined by logical AND:
   window of ``a`` around its histogram mode holding ``keep_fraction`` of the frame's points
   marks the others as flagged; a point is an outlier when flagged in at least half of the
   frames that see it.
+- ``triangulation_angle`` (default, not in the paper): a point is an outlier when the largest
+  angle between the viewing rays of the frames that observe it is below ``min_angle_deg``. The
+  depth of a point seen under a small angle is poorly constrained (relative depth error about the
+  keypoint noise in radians over the angle), and with forward camera motion these points carry
+  most of the error of the sparse flow to distant frames (docs/training-data.md).
 
 Points are never dropped here: the table keeps every point with its flags.
 """
@@ -24,10 +29,19 @@ import numpy as np
 import open3d as o3d
 import pandas as pd
 
-from endodepth.geometry import transform
+from endodepth.geometry import invert, transform
 from endodepth.sfm import SfmModel
 
-__all__ = ["filter_points", "mode_window", "photometric_inliers", "statistical_inliers"]
+__all__ = [
+    "FILTERS",
+    "filter_points",
+    "mode_window",
+    "photometric_inliers",
+    "statistical_inliers",
+    "triangulation_angles",
+]
+
+FILTERS = ("statistical", "photometric", "triangulation_angle")
 
 
 def statistical_inliers(
@@ -93,6 +107,25 @@ def photometric_inliers(
     return flagged * 2 < np.maximum(seen, 1)
 
 
+def triangulation_angles(model: SfmModel) -> np.ndarray:
+    """Largest angle (degrees) between two viewing rays of each point, ``(P,)`` in the order of
+    ``model.points``; 0 for a point observed in fewer than two frames."""
+    xyz = model.points[["x", "y", "z"]].to_numpy(np.float64)
+    row = pd.Series(np.arange(len(xyz)), index=model.points["point"].to_numpy())
+    rows = row.loc[model.observations["point"].to_numpy()].to_numpy()
+    centres = invert(model.cam_from_world)[:, :3, 3]
+    rays = xyz[rows] - centres[model.observations["frame_pos"].to_numpy()]
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    order = np.argsort(rows, kind="stable")
+    bounds = np.searchsorted(rows[order], np.arange(len(xyz) + 1))
+    angles = np.zeros(len(xyz))
+    for point, (start, stop) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+        track = rays[order[start:stop]]
+        if len(track) > 1:
+            angles[point] = np.degrees(np.arccos(np.clip((track @ track.T).min(), -1.0, 1.0)))
+    return angles
+
+
 def filter_points(
     model: SfmModel,
     methods: list[str],
@@ -100,27 +133,34 @@ def filter_points(
     neighbours: int = 20,
     std_ratio: float = 2.0,
     keep_fraction: float = 0.99,
+    min_angle_deg: float = 5.0,
 ) -> pd.DataFrame:
     """The points table of ``model`` with one inlier flag per filter and their AND ``inlier``.
 
-    Columns: ``point, x, y, z, track_length, error_px, inlier_statistical, inlier_photometric,
-    inlier``; a filter not in ``methods`` flags every point as an inlier.
+    Columns: ``point, x, y, z, track_length, error_px, triangulation_angle_deg,
+    inlier_statistical, inlier_photometric, inlier_triangulation_angle, inlier``; a filter not
+    in ``methods`` flags every point as an inlier.
     """
-    unknown = sorted(set(methods) - {"statistical", "photometric"})
+    unknown = sorted(set(methods) - set(FILTERS))
     if unknown:
-        raise ValueError(f"unknown point filters {unknown}; use 'statistical' and/or 'photometric'")
+        raise ValueError(f"unknown point filters {unknown}; use some of {list(FILTERS)}")
     points = model.points.copy()
     xyz = points[["x", "y", "z"]].to_numpy(np.float64)
+    points["triangulation_angle_deg"] = triangulation_angles(model)
+    every = np.ones(len(points), dtype=bool)
     points["inlier_statistical"] = (
-        statistical_inliers(xyz, neighbours, std_ratio)
-        if "statistical" in methods
-        else np.ones(len(points), dtype=bool)
+        statistical_inliers(xyz, neighbours, std_ratio) if "statistical" in methods else every
     )
     if "photometric" in methods:
         if read_image is None:
             raise ValueError("the photometric filter needs the undistorted frames (read_image)")
         points["inlier_photometric"] = photometric_inliers(model, read_image, keep_fraction)
     else:
-        points["inlier_photometric"] = np.ones(len(points), dtype=bool)
-    points["inlier"] = points["inlier_statistical"] & points["inlier_photometric"]
+        points["inlier_photometric"] = every
+    points["inlier_triangulation_angle"] = (
+        points["triangulation_angle_deg"].to_numpy() >= min_angle_deg
+        if "triangulation_angle" in methods
+        else every
+    )
+    points["inlier"] = points[[f"inlier_{name}" for name in FILTERS]].all(axis=1)
     return points

@@ -84,6 +84,11 @@ properties:
         minimum: 0
         default: 0.5
         description: Standard deviation (mm, per tangent axis) of the simulated pick on the CT surface.
+      landmark_max_depth_ratio:
+        type: number
+        minimum: 1
+        default: 2.5
+        description: Landmarks lie on near, well-lit tissue, at most this many times the frame's median true depth deep.
   calibration:
     type: object
     additionalProperties: false
@@ -237,10 +242,10 @@ properties:
     properties:
       methods:
         type: array
-        items: {type: string, enum: [statistical, photometric]}
+        items: {type: string, enum: [statistical, photometric, triangulation_angle]}
         uniqueItems: true
-        default: [statistical]
-        description: Filters whose inlier flags are ANDed; statistical = Open3D statistical outlier removal, photometric = the authors' inverse-square brightness test.
+        default: [statistical, triangulation_angle]
+        description: Filters whose inlier flags are ANDed; statistical = Open3D statistical outlier removal, photometric = the authors' inverse-square brightness test, triangulation_angle = points seen under a too small angle.
       neighbours:
         type: integer
         minimum: 1
@@ -257,6 +262,12 @@ properties:
         maximum: 1
         default: 0.99
         description: Photometric filter, fraction of a frame's points held by the window around the histogram mode.
+      min_triangulation_angle_deg:
+        type: number
+        minimum: 0
+        maximum: 180
+        default: 5.0
+        description: Triangulation-angle filter, a point is an outlier when the largest angle between two of its viewing rays is smaller (degrees).
   visibility:
     type: object
     additionalProperties: false

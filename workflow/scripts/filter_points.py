@@ -22,6 +22,7 @@ try:
         neighbours=settings["neighbours"],
         std_ratio=settings["std_ratio"],
         keep_fraction=settings["keep_fraction"],
+        min_angle_deg=settings["min_triangulation_angle_deg"],
     )
     with atomic_path(snakemake.output[0]) as table:
         points.to_parquet(table, index=False)

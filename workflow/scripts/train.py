@@ -1,4 +1,8 @@
-"""Rule train: Siamese training of one fold, resuming from its last checkpoint."""
+"""Rule train: Siamese training of one fold, resuming from its last checkpoint.
+
+The body runs only as the main script: the spawned data-loader workers import this file again
+(as ``__mp_main__``, without the ``snakemake`` object).
+"""
 
 import logging
 from pathlib import Path
@@ -9,24 +13,30 @@ from endodepth.model import ModelConfig
 from endodepth.rule_log import log_to
 from endodepth.training import TrainingOptions, TrainingOutputs, train
 
-log_to(snakemake.log[0])
-try:
-    torch.set_num_threads(snakemake.threads)
-    fold = Path(snakemake.output.model).parent
-    outputs = TrainingOutputs(
-        model=Path(snakemake.output.model),
-        curves_csv=Path(snakemake.output.curves_csv),
-        curves_png=Path(snakemake.output.curves_png),
-        checkpoint=fold / "checkpoints" / "last.pt",
-        best_checkpoint=fold / "checkpoints" / "best.pt",
-    )
-    train(
-        TrainingOptions.from_dict(snakemake.params.training),
-        ModelConfig.from_dict(snakemake.params.model),
-        snakemake.input.training,
-        snakemake.input.validation,
-        outputs,
-    )
-except Exception:
-    logging.exception("training of fold %s failed", snakemake.wildcards.patient)
-    raise
+
+def main() -> None:
+    log_to(snakemake.log[0])
+    try:
+        torch.set_num_threads(snakemake.threads)
+        fold = Path(snakemake.output.model).parent
+        outputs = TrainingOutputs(
+            model=Path(snakemake.output.model),
+            curves_csv=Path(snakemake.output.curves_csv),
+            curves_png=Path(snakemake.output.curves_png),
+            checkpoint=fold / "checkpoints" / "last.pt",
+            best_checkpoint=fold / "checkpoints" / "best.pt",
+        )
+        train(
+            TrainingOptions.from_dict(snakemake.params.training),
+            ModelConfig.from_dict(snakemake.params.model),
+            snakemake.input.training,
+            snakemake.input.validation,
+            outputs,
+        )
+    except Exception:
+        logging.exception("training of fold %s failed", snakemake.wildcards.patient)
+        raise
+
+
+if __name__ == "__main__":
+    main()

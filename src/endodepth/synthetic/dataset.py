@@ -64,6 +64,7 @@ class SyntheticConfig:
     landmarks_per_frame: int = 4
     landmark_pixel_noise_px: float = 1.5
     landmark_surface_noise_mm: float = 0.5
+    landmark_max_depth_ratio: float = 2.5
 
     @classmethod
     def from_mapping(cls, section: dict) -> SyntheticConfig:
@@ -142,7 +143,7 @@ def synthesize_subject(
         frames.append(sensor.capture(view.radiance, rng["video_noise"]))
         depth.append(view.depth)
         progress.update(index + 1)
-    frames = np.stack(frames)
+    frames, depth = np.stack(frames), np.stack(depth)
     lap("render video")
     with atomic_path(folder / "video.mp4") as path:
         write_video(path, frames, config.fps)
@@ -164,10 +165,12 @@ def synthesize_subject(
         renderer.scene,
         camera,
         cam_from_world,
+        depth,
         evaluation_frames(config.frames, config.landmark_frames),
         config.landmarks_per_frame,
         config.landmark_pixel_noise_px,
         config.landmark_surface_noise_mm,
+        config.landmark_max_depth_ratio,
     )
     with atomic_path(folder / "landmarks.csv") as path:
         landmarks.to_csv(path, index=False, float_format="%.4f")
@@ -179,7 +182,7 @@ def synthesize_subject(
     write_camera(staging / "camera.json", camera)
     write_poses(staging / "poses.parquet", cam_from_world)
     write_poses(staging / "calibration_poses.parquet", cam_from_board)
-    write_depth(staging / "depth.npz", np.stack(depth))
+    write_depth(staging / "depth.npz", depth)
     if truth.exists():
         for leftover in truth.iterdir():
             leftover.unlink()
@@ -192,7 +195,7 @@ def synthesize_subject(
         f"{anatomy.length:.0f} mm cavity, {config.frames} frames",
         camera,
         frames,
-        np.stack(depth),
+        depth,
         calibration,
         landmarks,
     )
