@@ -85,7 +85,7 @@ model:
 training:
   seed: 0
   device: auto
-  epochs: 12
+  epochs: 30
   pairs_per_epoch: 256
   validation_pairs: 64
   batch_size: 8
@@ -104,7 +104,7 @@ training:
   lr_max: 1.0e-3
   lr_half_cycle_steps: 40
   momentum: 0.9
-  grad_clip_norm: 10.0
+  grad_clip_norm: 1.0
   channels_last: true
   autocast: auto
   num_workers: 1

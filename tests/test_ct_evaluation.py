@@ -93,6 +93,8 @@ def test_a_rendered_view_registers_back_with_zero_residual_and_the_true_pose(vie
     )
     assert result.initial_residual_mm > 0.1
     assert result.residual_mm < 0.01 and result.tre_mm < 0.05
+    # the landmark noise (0.5 mm) misplaces the initial alignment; IMLOP removes it
+    assert result.initial_tre_mm > 0.1 and result.initial_tre_mm > 10 * result.tre_mm
     assert result.registration.scale == pytest.approx(1 / scale, rel=2e-3)
     assert rotation_angle_deg(result.registration.rotation @ world_from_cam[:3, :3].T) < 0.1
     assert not result.surface_flipped and len(result.registered) == 3000
@@ -133,4 +135,5 @@ def test_registered_clouds_and_summary_round_trip(tmp_path, view):
         assert np.allclose(transform(matrix, clouds["points_cam"][0]), clouds["registered"][0])
     row = frame_summary(result)
     assert row["residual_mm"] == result.residual_mm and row["tre_mm"] is None
+    assert row["initial_tre_mm"] is None
     assert not row["rotation_bound_active"] and row["iterations"] > 1

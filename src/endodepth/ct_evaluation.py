@@ -51,6 +51,8 @@ class CtFrameResult:
     tre_mm: float | None
     """Mean distance of the registered points to their true places (synthetic data only)."""
     initial_residual_mm: float
+    initial_tre_mm: float | None
+    """The same distance after the landmark alignment, before IMLOP (synthetic data only)."""
     registration: ImlopResult
     initial: Similarity
     pixels: np.ndarray
@@ -207,13 +209,16 @@ def evaluate_frame(
     surface, flipped = orient_surface(surface, initial.apply(points), normals @ initial.rotation.T)
     registration = register(points, normals, surface, initial, options)
     registered = registration.similarity.apply(points)
-    tre = None
+    tre = initial_tre = None
     if truth is not None:
-        tre = target_registration_error(registered, true_points(truth[0], K, truth[1], pixels))
+        true_places = true_points(truth[0], K, truth[1], pixels)
+        tre = target_registration_error(registered, true_places)
+        initial_tre = target_registration_error(initial.apply(points), true_places)
     return CtFrameResult(
         residual_mm=residual_mm(surface, registered),
         tre_mm=tre,
         initial_residual_mm=residual_mm(surface, initial.apply(points)),
+        initial_tre_mm=initial_tre,
         registration=registration,
         initial=initial,
         pixels=pixels,
@@ -230,6 +235,7 @@ def frame_summary(result: CtFrameResult) -> dict[str, float | int | bool | None]
         "residual_mm": result.residual_mm,
         "tre_mm": result.tre_mm,
         "initial_residual_mm": result.initial_residual_mm,
+        "initial_tre_mm": result.initial_tre_mm,
         "scale": registration.scale,
         "scale_change": registration.scale / result.initial.scale - 1.0,
         "rotation_change_deg": rotation_angle_deg(

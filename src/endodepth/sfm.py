@@ -25,7 +25,6 @@ import numpy as np
 import pandas as pd
 import pycolmap
 from PIL import Image
-from scipy.ndimage import binary_erosion
 
 from endodepth.geometry import make_pose
 
@@ -114,8 +113,11 @@ def feature_mask(mask_path: Path, margin_px: int, output_path: Path) -> None:
     Keypoints then lie at least ``margin_px`` inside the mask and the image (where the view
     touches the image edge), so that reprojections of the points, off by their reprojection
     error (COLMAP keeps up to 4 px), stay inside both. PIL and scipy, not cv2: cv2 must not be
-    imported after pycolmap.
+    imported after pycolmap. scipy.ndimage is imported here, not with the module, because the
+    stages after SfM read models with this module and would pay a quarter second for it.
     """
+    from scipy.ndimage import binary_erosion
+
     valid = np.asarray(Image.open(mask_path).convert("L")) > 127
     if margin_px > 0:
         disc = np.hypot(*np.mgrid[-margin_px : margin_px + 1, -margin_px : margin_px + 1])

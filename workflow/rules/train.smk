@@ -17,7 +17,7 @@ rule train:
         "benchmarks/train/{patient}.tsv"
     conda:
         "../../envs/endodepth.yaml"
-    threads: 1
+    threads: 2
     resources:
         mem_mb=8000,
         runtime=60,
