@@ -9,6 +9,8 @@ rule evaluate_sfm:
         "results/fold_{patient}/eval/{video}.sfm.parquet",
     log:
         "logs/evaluate_sfm/{patient}/{video}.log",
+    benchmark:
+        "benchmarks/evaluate_sfm/{patient}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
@@ -32,6 +34,8 @@ rule evaluate_dense_truth:
         "results/fold_{patient}/eval/{video}.dense_truth.parquet",
     log:
         "logs/evaluate_dense_truth/{patient}/{video}.log",
+    benchmark:
+        "benchmarks/evaluate_dense_truth/{patient}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
@@ -82,6 +86,8 @@ rule evaluate:
         per_frame="results/fold_{patient}/eval_per_frame.parquet",
     log:
         "logs/evaluate/{patient}.log",
+    benchmark:
+        "benchmarks/evaluate/{patient}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1

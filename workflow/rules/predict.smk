@@ -32,6 +32,8 @@ rule point_clouds:
         directory("results/fold_{patient}/point_clouds/{video}"),
     log:
         "logs/point_clouds/{patient}/{video}.log",
+    benchmark:
+        "benchmarks/point_clouds/{patient}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1

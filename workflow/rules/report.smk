@@ -27,6 +27,8 @@ rule report:
         ),
     log:
         "logs/report/report.log",
+    benchmark:
+        "benchmarks/report/report.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
