@@ -80,6 +80,11 @@ def mode_window(values: np.ndarray, keep_fraction: float = 0.99, bins: int = 100
     return (values >= edges[low]) & (values <= edges[high + 1])
 
 
+def _row_of_point(model: SfmModel) -> pd.Series:
+    """Row in ``model.points`` of each point id."""
+    return pd.Series(np.arange(len(model.points)), index=model.points["point"].to_numpy())
+
+
 def photometric_inliers(
     model: SfmModel,
     read_image: Callable[[str], np.ndarray],
@@ -91,7 +96,7 @@ def photometric_inliers(
     ``read_image(name)`` returns the undistorted frame ``(H, W, 3)`` uint8 RGB of an image name.
     """
     xyz = model.points[["x", "y", "z"]].to_numpy(np.float64)
-    row = pd.Series(np.arange(len(xyz)), index=model.points["point"].to_numpy())
+    row = _row_of_point(model)
     flagged = np.zeros(len(xyz), dtype=np.int64)
     seen = np.zeros(len(xyz), dtype=np.int64)
     for frame_pos, observed in model.observations.groupby("frame_pos"):
@@ -111,8 +116,7 @@ def triangulation_angles(model: SfmModel) -> np.ndarray:
     """Largest angle (degrees) between two viewing rays of each point, ``(P,)`` in the order of
     ``model.points``; 0 for a point observed in fewer than two frames."""
     xyz = model.points[["x", "y", "z"]].to_numpy(np.float64)
-    row = pd.Series(np.arange(len(xyz)), index=model.points["point"].to_numpy())
-    rows = row.loc[model.observations["point"].to_numpy()].to_numpy()
+    rows = _row_of_point(model).loc[model.observations["point"].to_numpy()].to_numpy()
     centres = invert(model.cam_from_world)[:, :3, 3]
     rays = xyz[rows] - centres[model.observations["frame_pos"].to_numpy()]
     rays /= np.linalg.norm(rays, axis=1, keepdims=True)
