@@ -21,7 +21,7 @@ from endodepth.synthetic.dataset import (
     synthesize_subject,
 )
 from endodepth.synthetic.endoscope import make_endoscope
-from endodepth.synthetic.landmarks import LANDMARK_COLUMNS
+from endodepth.synthetic.landmarks import LANDMARK_COLUMNS, pick_landmarks
 from endodepth.synthetic.render import Light, Renderer, make_scene
 from endodepth.synthetic.sensor import Sensor
 from endodepth.synthetic.texture import make_slopes, make_texture
@@ -107,6 +107,38 @@ def test_landmarks_are_on_the_ct_surface_where_the_pixel_looks(small_subject):
         view = truth.depth[np.searchsorted(truth.frames, row.frame)]
         assert z[0] <= SMALL.landmark_max_depth_ratio * np.median(view[view > 0]) + 2.0
     assert 0.2 < np.median(error) < 10.0
+
+
+def test_landmarks_lie_no_deeper_than_the_depth_limit(small_subject):
+    """Noise-free picks, so each CT point is the surface point its pixel sees; a tight limit
+    (1.2 x the median depth) that picks without the limit exceed (up to 2.5 x here)."""
+    truth = read_truth(small_subject / "truth")
+    mesh = trimesh.load(small_subject / "ct_surface.ply", process=False)
+    frames = np.arange(2, 28, 5)
+
+    def deepest_ratio(max_depth_ratio: float) -> float:
+        landmarks = pick_landmarks(
+            np.random.default_rng(0),
+            make_scene(mesh.vertices, mesh.faces),
+            truth.camera,
+            truth.cam_from_world,
+            truth.depth,
+            frames,
+            per_frame=2,
+            pixel_noise_px=0.0,
+            surface_noise_mm=0.0,
+            max_depth_ratio=max_depth_ratio,
+        )
+        ratios = []
+        for row in landmarks.itertuples():
+            point = np.array([row.x_mm, row.y_mm, row.z_mm])
+            view = truth.depth[row.frame]
+            z = transform(truth.cam_from_world[row.frame], point)[2]
+            ratios.append(z / np.median(view[view > 0]))
+        return max(ratios)
+
+    assert deepest_ratio(1.2) <= 1.2 + 1e-4
+    assert deepest_ratio(100.0) > 1.2
 
 
 def test_trajectory_stays_inside_the_cavity_away_from_the_wall():
