@@ -206,18 +206,19 @@ def evaluate_frame(
     chosen = sample_uniform(len(points), n_points, seed)
     points, normals, pixels = points[chosen], normals[chosen], pixels[chosen]
     initial = initial_alignment(depth, K, landmark_pixels, landmark_ct_points)
-    surface, flipped = orient_surface(surface, initial.apply(points), normals @ initial.rotation.T)
+    aligned = initial.apply(points)
+    surface, flipped = orient_surface(surface, aligned, normals @ initial.rotation.T)
     registration = register(points, normals, surface, initial, options)
     registered = registration.similarity.apply(points)
     tre = initial_tre = None
     if truth is not None:
         true_places = true_points(truth[0], K, truth[1], pixels)
         tre = target_registration_error(registered, true_places)
-        initial_tre = target_registration_error(initial.apply(points), true_places)
+        initial_tre = target_registration_error(aligned, true_places)
     return CtFrameResult(
         residual_mm=residual_mm(surface, registered),
         tre_mm=tre,
-        initial_residual_mm=residual_mm(surface, initial.apply(points)),
+        initial_residual_mm=residual_mm(surface, aligned),
         initial_tre_mm=initial_tre,
         registration=registration,
         initial=initial,
