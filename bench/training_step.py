@@ -21,6 +21,7 @@ from pathlib import Path
 import pandas as pd
 import torch
 import yaml
+from fold import Fold, first_fold
 
 from endodepth.model import FCDenseNet, ModelConfig, parameter_count
 from endodepth.pairs import EpochSampler, PairDataset, make_loader
@@ -40,10 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def fold_videos(config: dict) -> tuple[list[SparseVideo], str]:
     """The first fold's training videos at the config's resolution, and where they came from."""
     height, width = config["sparse_data"]["height"], config["sparse_data"]["width"]
-    sheet = pd.read_csv(ROOT / config["videos"], sep="\t", dtype=str)
-    held_out = [config["folds"]["test"][0], *config["folds"]["validation"]]
-    names = sheet.loc[~sheet["patient"].isin(held_out), "video"]
-    folders = [ROOT / "results" / "videos" / name / "sparse" for name in names]
+    folders = Fold.sparse_folders(first_fold(config).training)
     if all(f.is_dir() for f in folders):
         videos = [load_sparse_video(f) for f in folders]
         if all((v.height, v.width) == (height, width) for v in videos):

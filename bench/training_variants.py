@@ -22,25 +22,13 @@ import cv2  # noqa: F401  (before anything that may load pycolmap)
 import pandas as pd
 import torch
 import yaml
+from fold import ROOT, Fold, first_fold
 
 from endodepth.evaluation import dense_truth_evaluation, load_grid, load_truth_on_grid
 from endodepth.model import ModelConfig, load_model
 from endodepth.prediction import load_predictions, predict_video
 from endodepth.sparse_video import load_sparse_video
 from endodepth.training import TrainingOptions, TrainingOutputs, train
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def fold(config: dict, sheet: pd.DataFrame) -> tuple[list[Path], list[Path], pd.Series]:
-    """Training folders, validation folders and the test video's sheet row of the first fold."""
-    test, validation = config["folds"]["test"][0], config["folds"]["validation"]
-    folder = ROOT / "results" / "videos"
-    held_out = sheet["patient"].isin([test, *validation])
-    training = [folder / video / "sparse" for video in sheet.loc[~held_out, "video"]]
-    validating = sheet["patient"].isin(validation)
-    validation_folders = [folder / video / "sparse" for video in sheet.loc[validating, "video"]]
-    return training, validation_folders, sheet[sheet["patient"] == test].iloc[0]
 
 
 def dense_truth_scores(model_path: Path, row: pd.Series, out: Path) -> pd.Series:
@@ -73,19 +61,18 @@ def main() -> None:
     for item in arguments.set:
         key, value = item.split("=", 1)
         settings[key] = yaml.safe_load(value)
-    sheet = pd.read_csv(ROOT / config["videos"], sep="\t", dtype=str, keep_default_na=False)
-    training, validation, test_row = fold(config, sheet)
+    fold = first_fold(config)
     outputs = TrainingOutputs.in_folder(arguments.out)
     train(
         TrainingOptions.from_dict(settings),
         ModelConfig.from_dict(config["model"]),
-        training,
-        validation,
+        Fold.sparse_folders(fold.training),
+        Fold.sparse_folders(fold.validation),
         outputs,
     )
     curves = pd.read_csv(outputs.curves_csv)
     print("val_loss by epoch:", " ".join(f"{value:.3f}" for value in curves["val_loss"]))
-    print(dense_truth_scores(outputs.model, test_row, arguments.out).round(4).to_string())
+    print(dense_truth_scores(outputs.model, fold.test, arguments.out).round(4).to_string())
 
 
 if __name__ == "__main__":
