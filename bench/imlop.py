@@ -32,9 +32,9 @@ from cavity_scene import (  # noqa: E402
     render_depth,
 )
 
-from endodepth.ct_evaluation import oriented_cloud, sample_uniform  # noqa: E402
+from endodepth.evaluation.ct import oriented_cloud, sample_uniform  # noqa: E402
+from endodepth.evaluation.imlop import ImlopOptions, Similarity, Surface, register  # noqa: E402
 from endodepth.geometry import invert, rotation_angle_deg  # noqa: E402
-from endodepth.imlop import ImlopOptions, Similarity, Surface, register  # noqa: E402
 
 RUNS = 7
 TRIALS = 5

@@ -34,13 +34,13 @@ import numpy as np
 import pandas as pd
 from scipy.ndimage import map_coordinates
 
-from endodepth.calibration import load_calibration
 from endodepth.camera import Camera, project_points
 from endodepth.geometry import invert, project, transform, umeyama
-from endodepth.sfm import read_model
-from endodepth.sparse_video import load_sparse_video
 from endodepth.synthetic.truth import read_truth
-from endodepth.undistortion import read_undistorted, undistortion_maps
+from endodepth.training_data.calibration import load_calibration
+from endodepth.training_data.sfm import read_model
+from endodepth.training_data.sparse_video import load_sparse_video
+from endodepth.training_data.undistortion import read_undistorted, undistortion_maps
 
 STAGES = ["undistort", "filter_points", "smooth_visibility", "sparse_data"]
 

@@ -23,10 +23,9 @@ import torch
 import yaml
 from fold import Fold, first_fold
 
-from endodepth.model import FCDenseNet, ModelConfig, parameter_count
-from endodepth.pairs import EpochSampler, PairDataset, make_loader
-from endodepth.sparse_video import SparseVideo, load_sparse_video
-from endodepth.training import (
+from endodepth.learning.model import FCDenseNet, ModelConfig, parameter_count
+from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
+from endodepth.learning.training import (
     SiameseLoss,
     TrainingOptions,
     make_optimizer,
@@ -34,6 +33,7 @@ from endodepth.training import (
     resolve_device,
     training_step,
 )
+from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video
 
 ROOT = Path(__file__).resolve().parents[1]
 

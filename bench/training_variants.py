@@ -4,7 +4,7 @@
     python bench/training_variants.py --out /tmp/variants/clip10 --set grad_clip_norm=10 \
         --set epochs=12
 
-Runs ``endodepth.training.train`` on the sparse data of the default fold (the workflow's
+Runs ``endodepth.learning.training.train`` on the sparse data of the default fold (the workflow's
 ``results/videos/{video}/sparse`` folders, so run it after the sparse_data stage) with the
 ``training`` section of ``--config`` updated by each ``--set key=value`` (YAML values), one
 torch thread and data prepared in the training process. Then predicts the test video and prints
@@ -24,11 +24,11 @@ import torch
 import yaml
 from fold import ROOT, Fold, first_fold
 
-from endodepth.evaluation import dense_truth_evaluation, load_grid, load_truth_on_grid
-from endodepth.model import ModelConfig, load_model
-from endodepth.prediction import load_predictions, predict_video
-from endodepth.sparse_video import load_sparse_video
-from endodepth.training import TrainingOptions, TrainingOutputs, train
+from endodepth.evaluation.fold import dense_truth_evaluation, load_grid, load_truth_on_grid
+from endodepth.evaluation.prediction import load_predictions, predict_video
+from endodepth.learning.model import ModelConfig, load_model
+from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
+from endodepth.training_data.sparse_video import load_sparse_video
 
 
 def dense_truth_scores(model_path: Path, row: pd.Series, out: Path) -> pd.Series:

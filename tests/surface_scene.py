@@ -12,7 +12,7 @@ import open3d as o3d
 import pandas as pd
 
 from endodepth.geometry import backproject, invert, make_pose, project, transform
-from endodepth.sparse_video import SparseVideo
+from endodepth.training_data.sparse_video import SparseVideo
 
 
 def surface_height(x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 from training_data_scene import CAMERA, board_poses, render_checkerboard
 
-from endodepth.calibration import (
+from endodepth.camera import fov_mask, project_points, undistort_pixels
+from endodepth.geometry import transform
+from endodepth.training_data.calibration import (
     CalibrationError,
     board_points,
     calibrate_camera,
@@ -15,8 +17,6 @@ from endodepth.calibration import (
     load_calibration,
     save_calibration,
 )
-from endodepth.camera import fov_mask, project_points, undistort_pixels
-from endodepth.geometry import transform
 
 MIROCAM = Path("/work/shared/data/endoslam_capsule_calib/MiroCam")
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from cavity_scene import HEIGHT, WIDTH, K, camera_from_world, cavity_mesh, render_depth
 
-from endodepth.ct_evaluation import (
+from endodepth.evaluation.ct import (
     evaluate_frame,
     frame_summary,
     initial_alignment,
@@ -17,8 +17,8 @@ from endodepth.ct_evaluation import (
     true_points,
     write_registered_clouds,
 )
+from endodepth.evaluation.imlop import Surface
 from endodepth.geometry import backproject, invert, rotation_angle_deg, transform
-from endodepth.imlop import Surface
 
 LANDMARK_PIXELS = np.array([[20, 15], [140, 20], [80, 64], [25, 110], [135, 105], [60, 40]])
 

@@ -5,14 +5,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from endodepth.evaluation import (
+from endodepth.evaluation.fold import (
     Grid,
     landmarks_to_training_grid,
     sfm_evaluation,
     summarise,
     truth_to_training_grid,
 )
-from endodepth.sparse_video import SparseVideo
+from endodepth.training_data.sparse_video import SparseVideo
 
 RAW_K = np.array([[180.0, 0.0, 161.0], [0.0, 182.0, 142.5], [0.0, 0.0, 1.0]])
 DISTORTION = np.array([-0.28, 0.09, 0.001, -0.0005, 0.0])

@@ -11,9 +11,8 @@ import trimesh
 from cavity_scene import K, camera_from_world, cavity_mesh, random_similarity_offset, render_depth
 from scipy.spatial.transform import Rotation
 
-from endodepth.ct_evaluation import oriented_cloud, sample_uniform
-from endodepth.geometry import invert, rotation_angle_deg
-from endodepth.imlop import (
+from endodepth.evaluation.ct import oriented_cloud, sample_uniform
+from endodepth.evaluation.imlop import (
     ImlopOptions,
     Similarity,
     Surface,
@@ -21,6 +20,7 @@ from endodepth.imlop import (
     closest_point_on_triangle,
     register,
 )
+from endodepth.geometry import invert, rotation_angle_deg
 
 
 @pytest.fixture(scope="module")

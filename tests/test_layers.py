@@ -9,7 +9,7 @@ import torch
 from surface_scene import circular_mask, intrinsics, look_down, render_depth, surface_mesh
 
 from endodepth.geometry import backproject, invert, make_pose, relative_pose
-from endodepth.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
+from endodepth.learning.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
 
 
 def random_rotation(rng: np.random.Generator, max_angle: float) -> np.ndarray:

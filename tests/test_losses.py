@@ -8,8 +8,8 @@ import torch
 from surface_scene import circular_mask, intrinsics, look_down, render_depth, surface_mesh
 
 from endodepth.geometry import backproject, make_pose, project, relative_pose, transform
-from endodepth.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
-from endodepth.losses import (
+from endodepth.learning.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
+from endodepth.learning.losses import (
     DepthConsistencyLoss,
     LambdaSchedule,
     SparseFlowLoss,

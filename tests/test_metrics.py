@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from endodepth.layers import DepthScaling
-from endodepth.metrics import (
+from endodepth.evaluation.metrics import (
     METRIC_NAMES,
     abs_rel,
     delta,
@@ -21,6 +20,7 @@ from endodepth.metrics import (
     scaled_depth_errors,
     sq_rel,
 )
+from endodepth.learning.layers import DepthScaling
 
 PRED = np.array([1.0, 2.0, 3.0, 4.0])
 GT = np.array([1.0, 1.0, 4.0, 2.0])

@@ -6,7 +6,13 @@ import pytest
 import torch
 from torch import nn
 
-from endodepth.model import FCDenseNet, ModelConfig, load_model, parameter_count, to_network_input
+from endodepth.learning.model import (
+    FCDenseNet,
+    ModelConfig,
+    load_model,
+    parameter_count,
+    to_network_input,
+)
 
 SMALL = ModelConfig(
     first_channels=8, growth=4, down_layers=(2, 2), bottleneck_layers=2, up_layers=(2, 2)

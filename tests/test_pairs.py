@@ -7,9 +7,9 @@ import pytest
 import torch
 from surface_scene import make_video
 
-from endodepth.augmentation import augment_frame, photometric_augmentation
 from endodepth.geometry import backproject, project, transform
-from endodepth.pairs import EpochSampler, PairDataset, make_loader
+from endodepth.learning.augmentation import augment_frame, photometric_augmentation
+from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
 
 
 @pytest.fixture(scope="module")

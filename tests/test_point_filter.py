@@ -9,13 +9,13 @@ import pytest
 from scipy.spatial import cKDTree
 
 from endodepth.geometry import make_pose
-from endodepth.point_filter import (
+from endodepth.training_data.point_filter import (
     filter_points,
     mode_window,
     statistical_inliers,
     triangulation_angles,
 )
-from endodepth.sfm import SfmModel
+from endodepth.training_data.sfm import SfmModel
 
 
 def sphere_with_outliers(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

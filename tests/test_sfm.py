@@ -9,7 +9,7 @@ from training_data_scene import CAMERA, render_terrain
 
 from endodepth.camera import fov_mask
 from endodepth.geometry import invert, project, transform, umeyama
-from endodepth.sfm import (
+from endodepth.training_data.sfm import (
     SfmError,
     SfmOptions,
     colmap_camera_params,
@@ -17,7 +17,7 @@ from endodepth.sfm import (
     read_model,
     reconstruct,
 )
-from endodepth.undistortion import read_undistorted, write_undistorted
+from endodepth.training_data.undistortion import read_undistorted, write_undistorted
 
 FRAMES = 24
 

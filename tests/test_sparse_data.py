@@ -7,7 +7,7 @@ import torch
 from kornia.geometry.camera.perspective import project_points as kornia_project
 
 from endodepth.geometry import make_pose, transform
-from endodepth.sparse_data import (
+from endodepth.training_data.sparse_data import (
     build_sparse_video,
     crop_box,
     crop_intrinsics,
@@ -16,7 +16,7 @@ from endodepth.sparse_data import (
     soft_mask_weights,
     sparse_statistics,
 )
-from endodepth.sparse_video import load_sparse_video, save_sparse_video
+from endodepth.training_data.sparse_video import load_sparse_video, save_sparse_video
 
 K_FULL = np.array([[150.0, 0.0, 121.3], [0.0, 151.0, 98.6], [0.0, 0.0, 1.0]])
 

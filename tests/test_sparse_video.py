@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from endodepth.geometry import make_pose, project, transform
-from endodepth.sparse_video import SparseVideo, load_sparse_video, save_sparse_video
+from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video, save_sparse_video
 
 H, W = 48, 64
 K = np.array([[50.0, 0.0, 31.5], [0.0, 50.0, 23.5], [0.0, 0.0, 1.0]])

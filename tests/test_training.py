@@ -8,9 +8,9 @@ import pytest
 import torch
 from surface_scene import make_video, surface_mesh
 
-from endodepth.model import ModelConfig, load_model
-from endodepth.sparse_video import save_sparse_video
-from endodepth.training import TrainingOptions, TrainingOutputs, train
+from endodepth.learning.model import ModelConfig, load_model
+from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
+from endodepth.training_data.sparse_video import save_sparse_video
 
 MODEL = ModelConfig(
     first_channels=8, growth=4, down_layers=(2, 2, 2), bottleneck_layers=2, up_layers=(2, 2, 2)
@@ -116,7 +116,7 @@ def test_changed_options_do_not_resume(folders, tmp_path) -> None:
 
 
 def test_non_finite_loss_skips_the_step(folders, tmp_path) -> None:
-    from endodepth.sparse_video import load_sparse_video
+    from endodepth.training_data.sparse_video import load_sparse_video
 
     video = load_sparse_video(folders[0])
     poses = video.cam_from_world.copy()
@@ -128,7 +128,7 @@ def test_non_finite_loss_skips_the_step(folders, tmp_path) -> None:
     history = train(options, MODEL, [broken], folders[2:], out)
     assert history["skipped_steps"].iloc[0] == 2
     torch.manual_seed(OPTIONS.seed)
-    from endodepth.model import FCDenseNet
+    from endodepth.learning.model import FCDenseNet
 
     initial = FCDenseNet(MODEL).state_dict()
     trained = weights(tmp_path / "out")

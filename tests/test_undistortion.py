@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from training_data_scene import CAMERA, render_terrain
 
-from endodepth.calibration import Calibration
 from endodepth.camera import fov_mask, undistortion_map
-from endodepth.undistortion import (
+from endodepth.training_data.calibration import Calibration
+from endodepth.training_data.undistortion import (
     frame_from_name,
     frame_name,
     raw_fov_mask,

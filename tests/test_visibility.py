@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from endodepth.visibility import smooth_visibility
+from endodepth.training_data.visibility import smooth_visibility
 
 
 def table_of(matrix: np.ndarray) -> pd.DataFrame:

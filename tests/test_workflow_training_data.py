@@ -14,7 +14,7 @@ import yaml
 from training_data_scene import render_checkerboard, render_terrain
 from workflow_runner import REPOSITORY, snakemake
 
-from endodepth.sparse_video import load_sparse_video
+from endodepth.training_data.sparse_video import load_sparse_video
 from endodepth.video import write_video
 
 STAGES = ["undistort", "sfm", "filter_points", "smooth_visibility", "sparse_data"]

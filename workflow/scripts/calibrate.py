@@ -2,8 +2,8 @@
 
 import logging
 
-from endodepth.calibration import calibrate_camera, save_calibration
 from endodepth.rule_log import log_to
+from endodepth.training_data.calibration import calibrate_camera, save_calibration
 from endodepth.video import read_frames
 
 log_to(snakemake.log[0])

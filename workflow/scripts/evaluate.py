@@ -4,7 +4,7 @@ import logging
 
 import pandas as pd
 
-from endodepth.evaluation import summarise
+from endodepth.evaluation.fold import summarise
 from endodepth.rule_log import log_to
 
 log_to(snakemake.log[0])

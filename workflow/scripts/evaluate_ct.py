@@ -3,12 +3,12 @@
 import cv2  # noqa: F401  (before anything that may load pycolmap)
 import pandas as pd
 
-from endodepth.ct_evaluation import read_surface, write_registered_clouds
-from endodepth.evaluation import ct_evaluation, load_grid, load_truth_on_grid
-from endodepth.imlop import ImlopOptions
-from endodepth.prediction import load_predictions
+from endodepth.evaluation.ct import read_surface, write_registered_clouds
+from endodepth.evaluation.fold import ct_evaluation, load_grid, load_truth_on_grid
+from endodepth.evaluation.imlop import ImlopOptions
+from endodepth.evaluation.prediction import load_predictions
 from endodepth.rule_log import log_to
-from endodepth.sparse_video import load_sparse_video
+from endodepth.training_data.sparse_video import load_sparse_video
 
 log_to(snakemake.log[0])
 predictions = load_predictions(snakemake.input.predictions)

@@ -4,10 +4,10 @@ import logging
 
 import cv2  # noqa: F401  (before anything that may load pycolmap)
 
-from endodepth.evaluation import dense_truth_evaluation, load_grid, load_truth_on_grid
-from endodepth.prediction import load_predictions
+from endodepth.evaluation.fold import dense_truth_evaluation, load_grid, load_truth_on_grid
+from endodepth.evaluation.prediction import load_predictions
 from endodepth.rule_log import log_to
-from endodepth.sparse_video import load_sparse_video
+from endodepth.training_data.sparse_video import load_sparse_video
 
 log_to(snakemake.log[0])
 predictions = load_predictions(snakemake.input.predictions)

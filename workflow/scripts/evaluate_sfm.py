@@ -2,10 +2,10 @@
 
 import logging
 
-from endodepth.evaluation import sfm_evaluation
-from endodepth.prediction import load_predictions
+from endodepth.evaluation.fold import sfm_evaluation
+from endodepth.evaluation.prediction import load_predictions
 from endodepth.rule_log import log_to
-from endodepth.sparse_video import load_sparse_video
+from endodepth.training_data.sparse_video import load_sparse_video
 
 log_to(snakemake.log[0])
 predictions = load_predictions(snakemake.input.predictions)

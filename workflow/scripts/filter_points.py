@@ -5,10 +5,10 @@ import logging
 import cv2  # noqa: F401  (cv2 before pycolmap, see docs/training-data.md)
 
 from endodepth.atomic import atomic_path
-from endodepth.point_filter import filter_points
 from endodepth.rule_log import log_to
-from endodepth.sfm import read_model
-from endodepth.undistortion import read_undistorted
+from endodepth.training_data.point_filter import filter_points
+from endodepth.training_data.sfm import read_model
+from endodepth.training_data.undistortion import read_undistorted
 
 log_to(snakemake.log[0])
 settings = snakemake.params.filter_points

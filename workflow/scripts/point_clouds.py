@@ -3,9 +3,9 @@
 import logging
 from pathlib import Path
 
-from endodepth.prediction import load_predictions, write_point_cloud
+from endodepth.evaluation.prediction import load_predictions, write_point_cloud
 from endodepth.rule_log import log_to
-from endodepth.sparse_video import load_sparse_video
+from endodepth.training_data.sparse_video import load_sparse_video
 
 log_to(snakemake.log[0])
 predictions = load_predictions(snakemake.input.predictions)

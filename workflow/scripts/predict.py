@@ -3,11 +3,11 @@
 import cv2  # noqa: F401  (before anything that may load pycolmap; see the README)
 import torch
 
-from endodepth.model import load_model
-from endodepth.prediction import predict_video
+from endodepth.evaluation.prediction import predict_video
+from endodepth.learning.model import load_model
+from endodepth.learning.training import resolve_device
 from endodepth.rule_log import log_to
-from endodepth.sparse_video import load_sparse_video
-from endodepth.training import resolve_device
+from endodepth.training_data.sparse_video import load_sparse_video
 
 log_to(snakemake.log[0])
 torch.set_num_threads(snakemake.threads)

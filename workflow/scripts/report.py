@@ -8,9 +8,9 @@ import numpy as np
 import pandas as pd
 import trimesh
 
-from endodepth.evaluation import load_grid, load_truth_on_grid
-from endodepth.prediction import load_predictions
-from endodepth.report import (
+from endodepth.evaluation.fold import load_grid, load_truth_on_grid
+from endodepth.evaluation.prediction import load_predictions
+from endodepth.evaluation.report import (
     FoldFiles,
     ct_residual_boxplot,
     metrics_tables,
@@ -19,7 +19,7 @@ from endodepth.report import (
     training_data_tables,
 )
 from endodepth.rule_log import log_to
-from endodepth.sparse_video import load_sparse_video
+from endodepth.training_data.sparse_video import load_sparse_video
 
 log_to(snakemake.log[0])
 inputs, params = snakemake.input, snakemake.params

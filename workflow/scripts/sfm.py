@@ -7,8 +7,8 @@ import logging
 import os
 
 from endodepth.atomic import atomic_path
-from endodepth.sfm import SfmOptions, reconstruct
-from endodepth.undistortion import read_undistorted
+from endodepth.training_data.sfm import SfmOptions, reconstruct
+from endodepth.training_data.undistortion import read_undistorted
 
 log_file = open(snakemake.log[0], "w")
 os.dup2(log_file.fileno(), 2)

@@ -6,8 +6,8 @@ import pandas as pd
 
 from endodepth.atomic import atomic_path
 from endodepth.rule_log import log_to
-from endodepth.sfm import read_model
-from endodepth.visibility import smooth_visibility
+from endodepth.training_data.sfm import read_model
+from endodepth.training_data.visibility import smooth_visibility
 
 log_to(snakemake.log[0])
 try:

@@ -7,10 +7,10 @@ import pandas as pd
 
 from endodepth.atomic import atomic_path
 from endodepth.rule_log import log_to
-from endodepth.sfm import read_model
-from endodepth.sparse_data import build_sparse_video, sparse_statistics
-from endodepth.sparse_video import save_sparse_video
-from endodepth.undistortion import read_undistorted
+from endodepth.training_data.sfm import read_model
+from endodepth.training_data.sparse_data import build_sparse_video, sparse_statistics
+from endodepth.training_data.sparse_video import save_sparse_video
+from endodepth.training_data.undistortion import read_undistorted
 
 log_to(snakemake.log[0])
 settings = snakemake.params.sparse_data

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import torch
 
-from endodepth.model import ModelConfig
+from endodepth.learning.model import ModelConfig
+from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
 from endodepth.rule_log import log_to
-from endodepth.training import TrainingOptions, TrainingOutputs, train
 
 
 def main() -> None:

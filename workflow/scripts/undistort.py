@@ -2,9 +2,9 @@
 
 import logging
 
-from endodepth.calibration import load_calibration
 from endodepth.rule_log import log_to
-from endodepth.undistortion import raw_fov_mask, write_undistorted
+from endodepth.training_data.calibration import load_calibration
+from endodepth.training_data.undistortion import raw_fov_mask, write_undistorted
 from endodepth.video import read_frames
 
 log_to(snakemake.log[0])

@@ -22,15 +22,15 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from endodepth.calibration import Calibration, load_calibration
 from endodepth.camera import distort
-from endodepth.ct_evaluation import CtFrameResult, evaluate_frame, frame_summary
+from endodepth.evaluation.ct import CtFrameResult, evaluate_frame, frame_summary
+from endodepth.evaluation.imlop import ImlopOptions, Surface
+from endodepth.evaluation.metrics import scaled_depth_errors
 from endodepth.geometry import invert, pixel_grid
-from endodepth.imlop import ImlopOptions, Surface
-from endodepth.metrics import scaled_depth_errors
-from endodepth.sparse_video import SparseVideo
 from endodepth.synthetic.truth import read_truth
-from endodepth.undistortion import read_undistorted
+from endodepth.training_data.calibration import Calibration, load_calibration
+from endodepth.training_data.sparse_video import SparseVideo
+from endodepth.training_data.undistortion import read_undistorted
 
 __all__ = [
     "FRAME_COLUMNS",

@@ -106,7 +106,7 @@ class DepthConsistencyLoss(nn.Module):
 
     Args (forward): for direction j (and likewise k) the scaled depth ``depth_j: (B, 1, H, W)``,
     its points ``points_j: (B, 3, H, W)``, the warped ``warped_points_kj: (B, 3, H, W)`` and
-    ``valid_jk: (B, 1, H, W)`` from :class:`~endodepth.layers.DepthWarping`.
+    ``valid_jk: (B, 1, H, W)`` from :class:`~endodepth.learning.layers.DepthWarping`.
     """
 
     def __init__(self, form: Literal["paper", "points_l1"] = "paper", epsilon: float = 1e-8):

@@ -20,8 +20,8 @@ import trimesh
 from scipy import ndimage
 
 from endodepth.atomic import atomic_path
+from endodepth.evaluation.imlop import ImlopOptions, ImlopResult, Similarity, Surface, register
 from endodepth.geometry import backproject, rotation_angle_deg, transform, umeyama
-from endodepth.imlop import ImlopOptions, ImlopResult, Similarity, Surface, register
 
 __all__ = [
     "CtFrameResult",

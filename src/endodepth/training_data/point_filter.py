@@ -30,7 +30,7 @@ import open3d as o3d
 import pandas as pd
 
 from endodepth.geometry import invert, transform
-from endodepth.sfm import SfmModel
+from endodepth.training_data.sfm import SfmModel
 
 __all__ = [
     "FILTERS",

@@ -28,10 +28,10 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from endodepth.augmentation import augment_frame, photometric_augmentation
 from endodepth.geometry import relative_pose
-from endodepth.model import to_network_input
-from endodepth.sparse_video import SparseVideo
+from endodepth.learning.augmentation import augment_frame, photometric_augmentation
+from endodepth.learning.model import to_network_input
+from endodepth.training_data.sparse_video import SparseVideo
 
 __all__ = ["EpochSampler", "PairDataset", "make_loader"]
 

@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from endodepth.calibration import Calibration
+from endodepth.training_data.calibration import Calibration
 
 __all__ = [
     "FRAME_NAME_DIGITS",

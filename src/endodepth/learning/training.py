@@ -26,11 +26,16 @@ import pandas as pd
 import torch
 
 from endodepth.atomic import atomic_path
-from endodepth.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
-from endodepth.losses import DepthConsistencyLoss, LambdaSchedule, SparseFlowLoss, overall_loss
-from endodepth.model import FCDenseNet, ModelConfig, parameter_count
-from endodepth.pairs import EpochSampler, PairDataset, make_loader
-from endodepth.sparse_video import SparseVideo, load_sparse_video
+from endodepth.learning.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
+from endodepth.learning.losses import (
+    DepthConsistencyLoss,
+    LambdaSchedule,
+    SparseFlowLoss,
+    overall_loss,
+)
+from endodepth.learning.model import FCDenseNet, ModelConfig, parameter_count
+from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
+from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video
 
 __all__ = [
     "SiameseLoss",

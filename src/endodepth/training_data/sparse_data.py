@@ -5,7 +5,7 @@ resolution; the intrinsics follow (:func:`crop_intrinsics`). Each filtered SfM p
 sparse soft mask value of eq. 5, ``1 - exp(-n / sigma)`` with ``n`` the number of frames that
 see it and ``sigma`` the mean of ``n`` over the points; every (smoothed) visible point is
 projected (eqs. 1-2) into its frames and kept where it lands inside the image and the mask with
-``z > 0``. The result is a :class:`endodepth.sparse_video.SparseVideo`, whose methods form the
+``z > 0``. The result is a :class:`endodepth.training_data.sparse_video.SparseVideo`, whose methods form the
 sparse depth map (eq. 3), sparse flow map (eq. 4) and sparse soft mask (eq. 5) of any frame pair.
 """
 
@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from endodepth.geometry import project
-from endodepth.sparse_video import SparseVideo
+from endodepth.training_data.sparse_video import SparseVideo
 
 __all__ = [
     "CropBox",

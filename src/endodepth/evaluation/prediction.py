@@ -17,10 +17,10 @@ import numpy as np
 import open3d as o3d
 import torch
 
+from endodepth.evaluation.metrics import depth_scaling_scale
 from endodepth.geometry import backproject
-from endodepth.metrics import depth_scaling_scale
-from endodepth.model import FCDenseNet, to_network_input
-from endodepth.sparse_video import SparseVideo
+from endodepth.learning.model import FCDenseNet, to_network_input
+from endodepth.training_data.sparse_video import SparseVideo
 
 __all__ = ["load_predictions", "predict_depths", "predict_video", "write_point_cloud"]
 
