@@ -23,15 +23,14 @@ import torch
 import yaml
 from fold import Fold, first_fold
 
+from endodepth.learning.device import resolve_autocast, resolve_device
 from endodepth.learning.model import FCDenseNet, ModelConfig, parameter_count
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
 from endodepth.learning.training import (
     SiameseLoss,
     TrainingOptions,
     make_optimizer,
-    resolve_autocast,
-    resolve_device,
-    training_step,
+    process_batch,
 )
 from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video
 
@@ -85,7 +84,7 @@ def benchmark(config_path: Path, steps: int, warmup: int) -> dict:
         batch = next(batches)
         fetched = time.perf_counter()
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-        training_step(siamese, batch, optimizer, scaler, options, options.lambda_2_before)
+        process_batch(siamese, batch, optimizer, scaler, options, options.lambda_2_before)
         scheduler.step()
         if device.type == "cuda":
             torch.cuda.synchronize()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -125,7 +127,10 @@ def test_non_finite_loss_skips_the_step(folders, tmp_path) -> None:
     save_sparse_video(broken, video.__class__(**{**video.__dict__, "cam_from_world": poses}))
     options = OPTIONS.__class__(**{**OPTIONS.__dict__, "epochs": 1})
     out = TrainingOutputs.in_folder(tmp_path / "out")
-    history = train(options, MODEL, [broken], folders[2:], out)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        history = train(options, MODEL, [broken], folders[2:], out)
+    assert not [w for w in caught if "lr_scheduler.step()" in str(w.message)]
     assert history["skipped_steps"].iloc[0] == 2
     torch.manual_seed(OPTIONS.seed)
     from endodepth.learning.model import FCDenseNet

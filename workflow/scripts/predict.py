@@ -4,8 +4,8 @@ import cv2  # noqa: F401  (before anything that may load pycolmap; see the READM
 import torch
 
 from endodepth.evaluation.prediction import predict_video
+from endodepth.learning.device import resolve_device
 from endodepth.learning.model import load_model
-from endodepth.learning.training import resolve_device
 from endodepth.rule_log import log_to
 from endodepth.training_data.sparse_video import load_sparse_video
 

@@ -16,7 +16,7 @@ __all__ = [
     "DepthWarping",
     "FlowFromDepth",
     "backproject_depth",
-    "pixel_grid",
+    "homogeneous_pixel_grid",
     "project_depth",
 ]
 
@@ -30,7 +30,7 @@ def _check(name: str, tensor: torch.Tensor, shape: tuple[int | None, ...]) -> No
         raise ValueError(f"{name} must have shape {expected}, got {tuple(tensor.shape)}")
 
 
-def pixel_grid(height: int, width: int, like: torch.Tensor) -> torch.Tensor:
+def homogeneous_pixel_grid(height: int, width: int, like: torch.Tensor) -> torch.Tensor:
     """Homogeneous pixel centres ``(3, H * W)`` (rows U, V, 1), U, V as in eq. 7."""
     v, u = torch.meshgrid(
         torch.arange(height, dtype=like.dtype, device=like.device),
@@ -44,7 +44,7 @@ def backproject_depth(depth: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     """Camera-frame points ``(B, 3, H, W)`` of ``depth: (B, 1, H, W)`` with ``K: (B, 3, 3)``."""
     b, _, h, w = depth.shape
     _check("K", K, (b, 3, 3))
-    rays = torch.linalg.inv(K) @ pixel_grid(h, w, depth)  # Bx3xHW
+    rays = torch.linalg.inv(K) @ homogeneous_pixel_grid(h, w, depth)  # Bx3xHW
     return (depth.reshape(b, 1, h * w) * rays).reshape(b, 3, h, w)
 
 
@@ -70,7 +70,7 @@ def project_depth(
     _check("depth_j", depth_j, (b, 1, h, w))
     _check("K", K, (b, 3, 3))
     _check("T_k_from_j", T_k_from_j, (b, 4, 4))
-    grid = pixel_grid(h, w, depth_j)
+    grid = homogeneous_pixel_grid(h, w, depth_j)
     A = K @ T_k_from_j[:, :3, :3] @ torch.linalg.inv(K)
     B = K @ T_k_from_j[:, :3, 3:]
     homogeneous = depth_j.reshape(b, 1, h * w) * (A @ grid) + B  # Bx3xHW
@@ -141,7 +141,7 @@ class FlowFromDepth(nn.Module):
     ) -> torch.Tensor:
         uv_k, _ = project_depth(depth_j, K, T_k_from_j)
         h, w = depth_j.shape[-2:]
-        grid = pixel_grid(h, w, depth_j)[:2].reshape(1, 2, h, w)
+        grid = homogeneous_pixel_grid(h, w, depth_j)[:2].reshape(1, 2, h, w)
         size = torch.tensor([w, h], dtype=depth_j.dtype, device=depth_j.device).reshape(1, 2, 1, 1)
         return (uv_k - grid) / size
 

@@ -1,11 +1,12 @@
 """Siamese training of the depth network on one fold (paper, Fig. 1 and "Experiment Setup").
 
-One loop, top to bottom: pairs of frames -> the shared network predicts both depths -> Depth
-Scaling -> Flow from Depth and Depth Warping -> SFL + DCL (eq. 12) -> SGD with momentum, a
-triangular cyclic learning rate and gradient clipping. A non-finite loss or gradient skips the
-step. After each epoch: validation loss on the validation subjects, the best checkpoint
-(``model.pt``, copied from ``checkpoints/best.pt``), the resumable checkpoint
-(``checkpoints/last.pt``) and the training curves.
+Read top to bottom as :func:`train` -> :meth:`Trainer.run_epoch` -> :func:`process_batch` ->
+:func:`compute_losses`, then :meth:`Trainer.log_epoch` and :meth:`Trainer.save`: pairs of frames
+-> the shared network predicts both depths -> Depth Scaling -> Flow from Depth and Depth Warping
+-> SFL + DCL (eq. 12) -> SGD with momentum, a triangular cyclic learning rate and gradient
+clipping. A non-finite loss or gradient skips the step. After each epoch: validation loss on the
+validation subjects, the best checkpoint (``model.pt``, copied from ``checkpoints/best.pt``), the
+resumable checkpoint (``checkpoints/last.pt``) and the training curves.
 
 Every option is a field of :class:`TrainingOptions` (config section ``training:``).
 """
@@ -15,10 +16,12 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import re
 import shutil
 import time
+import warnings
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +29,7 @@ import pandas as pd
 import torch
 
 from endodepth.atomic import atomic_path
+from endodepth.learning.device import autocast_context, resolve_autocast, resolve_device
 from endodepth.learning.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
 from endodepth.learning.losses import (
     DepthConsistencyLoss,
@@ -39,14 +43,14 @@ from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video
 
 __all__ = [
     "SiameseLoss",
+    "Trainer",
     "TrainingOptions",
     "TrainingOutputs",
+    "compute_losses",
     "make_optimizer",
     "plot_curves",
-    "resolve_autocast",
-    "resolve_device",
+    "process_batch",
     "train",
-    "training_step",
 ]
 
 log = logging.getLogger(__name__)
@@ -191,7 +195,22 @@ class SiameseLoss(torch.nn.Module):
         return sfl, dcl
 
 
-def training_step(
+def compute_losses(
+    siamese: SiameseLoss,
+    batch: dict[str, torch.Tensor],
+    options: TrainingOptions,
+    lambda_2: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The batch's ``(loss, SFL, DCL)``, each a scalar: SFL and DCL averaged over the pairs and
+    ``loss = lambda_1 * SFL + lambda_2 * DCL`` (eq. 12)."""
+    device = batch["K"].device
+    dtype = resolve_autocast(options.autocast, device)
+    sfl, dcl = siamese(batch, autocast_context(device, dtype))
+    sfl, dcl = sfl.mean(), dcl.mean()
+    return overall_loss(sfl, dcl, options.lambda_1, lambda_2), sfl, dcl
+
+
+def process_batch(
     siamese: SiameseLoss,
     batch: dict[str, torch.Tensor],
     optimizer: torch.optim.Optimizer,
@@ -201,14 +220,11 @@ def training_step(
 ) -> tuple[float, float, float] | None:
     """One optimizer step on a batch (on the model's device); returns (loss, SFL, DCL).
 
-    Returns None, without touching the weights or the optimizer's momentum, when the loss or
-    the gradient norm is not finite.
+    Backward (through the GradScaler, a no-op unless fp16), gradients clipped to
+    ``grad_clip_norm``, one SGD step. Returns None, without touching the weights or the
+    optimizer's momentum, when the loss or the gradient norm is not finite.
     """
-    device = batch["K"].device
-    dtype = resolve_autocast(options.autocast, device)
-    sfl, dcl = siamese(batch, _autocast(device, dtype))
-    sfl, dcl = sfl.mean(), dcl.mean()
-    loss = overall_loss(sfl, dcl, options.lambda_1, lambda_2)
+    loss, sfl, dcl = compute_losses(siamese, batch, options, lambda_2)
     optimizer.zero_grad(set_to_none=True)
     if not torch.isfinite(loss):
         return None
@@ -240,43 +256,18 @@ def make_optimizer(
     return optimizer, scheduler
 
 
-def resolve_device(name: str) -> torch.device:
-    """``auto`` -> CUDA when present, else CPU; otherwise the named device."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+def step_scheduler(scheduler: torch.optim.lr_scheduler.LRScheduler) -> None:
+    """Advance the learning rate by one batch, also after a skipped step (docs/training.md).
 
-
-def cpu_supports_bf16() -> bool:
-    """Whether oneDNN has native bf16 kernels on this CPU (AVX512-BF16 or AMX)."""
-    return bool(
-        torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()
-    )
-
-
-def resolve_autocast(name: str, device: torch.device) -> torch.dtype | None:
-    """Autocast dtype of the network for option ``autocast``.
-
-    ``off`` -> None; ``auto`` -> bf16 on a bf16 GPU or a CPU with native bf16, fp16 on an
-    older GPU, None on a CPU without bf16; ``bf16`` and ``fp16`` as named.
+    When a run's first batch was skipped, PyTorch warns that ``lr_scheduler.step()`` came before
+    ``optimizer.step()``; that check is for schedulers stepped in the wrong order and does not
+    apply to a schedule that counts batches, so the warning is silenced here.
     """
-    if name == "off":
-        return None
-    if name == "bf16":
-        return torch.bfloat16
-    if name == "fp16":
-        return torch.float16
-    if name != "auto":
-        raise ValueError(f"training: autocast must be auto, off, bf16 or fp16, got {name!r}")
-    if device.type == "cuda":
-        return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
-    return torch.bfloat16 if cpu_supports_bf16() else None
-
-
-def _autocast(device: torch.device, dtype: torch.dtype | None) -> contextlib.AbstractContextManager:
-    if dtype is None:
-        return contextlib.nullcontext()
-    return torch.autocast(device.type, dtype=dtype)
+    with warnings.catch_warnings():
+        warnings.filterwarnings(
+            "ignore", re.escape("Detected call of `lr_scheduler.step()` before"), UserWarning
+        )
+        scheduler.step()
 
 
 def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
@@ -303,6 +294,51 @@ def _compatible(saved: dict, options: TrainingOptions, model_config: ModelConfig
     return previous == current and saved["model"] == model_config.to_dict()
 
 
+def pair_datasets(
+    options: TrainingOptions,
+    training_folders: Sequence[str | Path],
+    validation_folders: Sequence[str | Path],
+) -> tuple[PairDataset, PairDataset]:
+    """The training pairs (seed ``seed``, augmented) and the validation pairs (``seed + 1``)."""
+    train_set = PairDataset(
+        _load_videos(training_folders),
+        options.frame_interval,
+        options.min_points,
+        options.seed,
+        options.augment,
+        names=[str(f) for f in training_folders],
+    )
+    val_set = PairDataset(
+        _load_videos(validation_folders),
+        options.frame_interval,
+        options.min_points,
+        options.seed + 1,
+        augment=False,
+        names=[str(f) for f in validation_folders],
+    )
+    log.info(
+        "%d training anchor frames in %d videos, %d validation anchor frames in %d videos",
+        len(train_set.anchors),
+        len(training_folders),
+        len(val_set.anchors),
+        len(validation_folders),
+    )
+    return train_set, val_set
+
+
+def initial_model(
+    model_config: ModelConfig, options: TrainingOptions, device: torch.device
+) -> FCDenseNet:
+    """The network initialised from ``torch.manual_seed(seed)``, on ``device``."""
+    torch.manual_seed(options.seed)
+    model = FCDenseNet(model_config)
+    log.info("FC-DenseNet %s: %d parameters", model_config.to_dict(), parameter_count(model))
+    model = model.to(device)
+    if options.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    return model
+
+
 def validate(
     siamese: SiameseLoss,
     loader: torch.utils.data.DataLoader,
@@ -320,7 +356,7 @@ def validate(
     count = 0
     with torch.no_grad():
         for batch in loader:
-            sfl, dcl = siamese(_to(batch, device), _autocast(device, dtype))
+            sfl, dcl = siamese(_to(batch, device), autocast_context(device, dtype))
             finite = torch.isfinite(sfl) & torch.isfinite(dcl)
             totals += [sfl[finite].sum().item(), dcl[finite].sum().item()]
             count += int(finite.sum())
@@ -358,6 +394,239 @@ def _write_curves(history: pd.DataFrame, outputs: TrainingOutputs) -> None:
     plot_curves(history, outputs.curves_png)
 
 
+@dataclass
+class EpochLosses:
+    """Pair-weighted sums of (loss, SFL, DCL) over an epoch's finished steps, and skipped steps."""
+
+    sums: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    pairs: int = 0
+    skipped: int = 0
+
+    def add(self, losses: tuple[float, float, float], pairs: int) -> None:
+        self.sums += np.array(losses) * pairs
+        self.pairs += pairs
+
+    def mean(self, index: int) -> float:
+        """Mean over the pairs of loss (0), SFL (1) or DCL (2); 0 before any finished step."""
+        return self.sums[index] / max(self.pairs, 1)
+
+
+@dataclass
+class Progress:
+    """Wall-clock time of the run and of the current epoch: rates, data wait, when to log."""
+
+    log_every_s: float
+    run_start: float = field(default_factory=time.perf_counter)
+    run_steps: int = 0
+    epoch_start: float = 0.0
+    last_log: float = 0.0
+    fetch_start: float = 0.0
+    wait: float = 0.0
+
+    def start_epoch(self) -> None:
+        self.epoch_start = self.last_log = self.fetch_start = time.perf_counter()
+        self.wait = 0.0
+
+    def batch_fetched(self) -> None:
+        """The loader handed over a batch: the time since ``next_batch`` was data wait."""
+        self.wait += time.perf_counter() - self.fetch_start
+
+    def next_batch(self) -> None:
+        self.fetch_start = time.perf_counter()
+
+    def step_done(self) -> bool:
+        """Counts a step; True (at most every ``log_every_s`` seconds) when a line is due."""
+        self.run_steps += 1
+        now = time.perf_counter()
+        if now - self.last_log < self.log_every_s:
+            return False
+        self.last_log = now
+        return True
+
+    def epoch_seconds(self) -> float:
+        return time.perf_counter() - self.epoch_start
+
+    def seconds_per_step(self) -> float:
+        return (time.perf_counter() - self.run_start) / self.run_steps
+
+
+class Trainer:
+    """The training of one fold, read top to bottom.
+
+    :meth:`train` runs the epochs; :meth:`run_epoch` trains on an epoch's pairs, one
+    :func:`process_batch` (which calls :func:`compute_losses`) per batch, and validates; after
+    each epoch :meth:`log_epoch` and :meth:`save`. The constructor builds data, network,
+    optimizer and scheduler, and resumes from ``outputs.checkpoint`` when it holds a compatible
+    run (:meth:`resume`).
+    """
+
+    def __init__(
+        self,
+        options: TrainingOptions,
+        model_config: ModelConfig,
+        training_folders: Sequence[str | Path],
+        validation_folders: Sequence[str | Path],
+        outputs: TrainingOutputs,
+    ) -> None:
+        self.options, self.model_config, self.outputs = options, model_config, outputs
+        self.device = resolve_device(options.device)
+        self.dtype = resolve_autocast(options.autocast, self.device)
+        log.info(
+            "device %s, autocast %s, %d threads", self.device, self.dtype, torch.get_num_threads()
+        )
+        train_set, val_set = pair_datasets(options, training_folders, validation_folders)
+        self.model = initial_model(model_config, options, self.device)
+        self.siamese = SiameseLoss(self.model, options).train()
+        self.optimizer, self.scheduler = make_optimizer(self.model, options)
+        self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.dtype == torch.float16)
+        self.start_epoch, self.history, self.best_val_loss = 0, [], math.inf
+        self.resume()
+        self.sampler = EpochSampler(options.pairs_per_epoch)
+        pin = self.device.type == "cuda"
+        self.loader = make_loader(
+            train_set, self.sampler, options.batch_size, options.num_workers, pin
+        )
+        self.val_loader = make_loader(
+            val_set, EpochSampler(options.validation_pairs), options.batch_size, 0, pin
+        )
+        self.steps_per_epoch = math.ceil(options.pairs_per_epoch / options.batch_size)
+        self.progress = Progress(options.log_every_s)
+
+    def resume(self) -> None:
+        """Restore the state of ``outputs.checkpoint`` if it was written with these options."""
+        path = self.outputs.checkpoint
+        if not path.is_file():
+            return
+        saved = torch.load(path, map_location=self.device, weights_only=True)
+        if not _compatible(saved, self.options, self.model_config):
+            log.info("ignoring %s: it was written with other options", path)
+            return
+        self.model.load_state_dict(saved["state_dict"])
+        self.optimizer.load_state_dict(saved["optimizer"])
+        self.scheduler.load_state_dict(saved["scheduler"])
+        self.scaler.load_state_dict(saved["scaler"])
+        self.start_epoch = int(saved["epoch"]) + 1
+        self.best_val_loss = float(saved["best_val_loss"])
+        self.history = pd.DataFrame(saved["history"]).to_dict("records")
+        log.info("resuming from %s after epoch %d", path, self.start_epoch - 1)
+
+    def train(self) -> pd.DataFrame:
+        """Epochs ``start_epoch .. epochs - 1``; returns the training curves (one row per epoch)."""
+        for epoch in range(self.start_epoch, self.options.epochs):
+            record = self.run_epoch(epoch)
+            self.history.append(record)
+            self.log_epoch(record)
+            self.save(epoch, record["val_loss"])
+        return self.finish()
+
+    def run_epoch(self, epoch: int) -> dict[str, float]:
+        """Train on epoch ``epoch``'s pairs, then validate; returns its row of the curves."""
+        self.sampler.set_epoch(epoch)
+        lambda_2 = self.options.schedule.lambda_2(epoch)
+        losses = EpochLosses()
+        self.progress.start_epoch()
+        for step, batch in enumerate(self.loader):
+            self.progress.batch_fetched()
+            batch = _to(batch, self.device)
+            step_losses = process_batch(
+                self.siamese, batch, self.optimizer, self.scaler, self.options, lambda_2
+            )
+            if step_losses is None:
+                losses.skipped += 1
+                log.warning(
+                    "epoch %d step %d: non-finite loss or gradient, step skipped", epoch, step
+                )
+            else:
+                losses.add(step_losses, len(batch["K"]))
+            step_scheduler(self.scheduler)
+            if self.progress.step_done():
+                self.log_progress(epoch, step, losses)
+            self.progress.next_batch()
+        train_seconds = self.progress.epoch_seconds()
+        record = {
+            "epoch": epoch,
+            "lambda_2": lambda_2,
+            "lr": self.scheduler.get_last_lr()[0],
+            "train_loss": losses.mean(0),
+            "train_sfl": losses.mean(1),
+            "train_dcl": losses.mean(2),
+            "skipped_steps": losses.skipped,
+            "pairs_per_s": self.options.pairs_per_epoch / train_seconds,
+            "data_wait_share": self.progress.wait / train_seconds,
+        }
+        record |= validate(
+            self.siamese, self.val_loader, self.device, self.dtype, self.options.schedule
+        )
+        record["seconds"] = self.progress.epoch_seconds()
+        return record
+
+    def log_progress(self, epoch: int, step: int, losses: EpochLosses) -> None:
+        """The progress line within an epoch: mean loss so far, pairs/s, data wait, ETA."""
+        seconds = self.progress.epoch_seconds()
+        remaining = (self.options.epochs - epoch) * self.steps_per_epoch - step - 1
+        log.info(
+            "epoch %d step %d/%d mean loss %.4f: %.2f pairs/s, data wait %.1f %%, ETA %.0f s",
+            epoch,
+            step + 1,
+            self.steps_per_epoch,
+            losses.mean(0),
+            (step + 1) * self.options.batch_size / seconds,
+            100 * self.progress.wait / seconds,
+            remaining * self.progress.seconds_per_step(),
+        )
+
+    def log_epoch(self, record: dict[str, float]) -> None:
+        """The line of a finished epoch: training and validation losses, pairs/s, data wait."""
+        log.info(
+            "epoch %d: train %.4f, val %.4f (SFL %.4f, DCL %.4f), %.2f pairs/s, data wait %.1f %%",
+            record["epoch"],
+            record["train_loss"],
+            record["val_loss"],
+            record["val_sfl"],
+            record["val_dcl"],
+            record["pairs_per_s"],
+            100 * record["data_wait_share"],
+        )
+
+    def save(self, epoch: int, val_loss: float) -> None:
+        """After an epoch: ``best.pt`` and ``model.pt`` when ``val_loss`` is the best so far,
+        then ``last.pt`` (everything :meth:`resume` restores) and the curves."""
+        state = {"state_dict": self.model.state_dict(), "model": self.model_config.to_dict()}
+        if val_loss < self.best_val_loss:
+            self.best_val_loss = val_loss
+            best = state | {"epoch": epoch, "val_loss": val_loss}
+            _save_atomic(best, self.outputs.best_checkpoint)
+            _copy_atomic(self.outputs.best_checkpoint, self.outputs.model)
+            log.info("epoch %d: best validation loss so far, wrote %s", epoch, self.outputs.model)
+        last = state | {
+            "epoch": epoch,
+            "best_val_loss": self.best_val_loss,
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "scaler": self.scaler.state_dict(),
+            "options": self.options.to_dict(),
+            "history": pd.DataFrame(self.history).to_dict("list"),
+        }
+        _save_atomic(last, self.outputs.checkpoint)
+        _write_curves(pd.DataFrame(self.history), self.outputs)
+
+    def finish(self) -> pd.DataFrame:
+        """Restore ``model.pt`` from ``best.pt`` if Snakemake deleted it, check that a model
+        exists, write the final curves and return them."""
+        outputs = self.outputs
+        if not outputs.model.is_file() and outputs.best_checkpoint.is_file():
+            _copy_atomic(outputs.best_checkpoint, outputs.model)
+            log.info("restored %s from %s", outputs.model, outputs.best_checkpoint)
+        frame = pd.DataFrame(self.history)
+        if frame.empty or not outputs.model.is_file():
+            raise RuntimeError(
+                f"training wrote no model to {outputs.model}: epochs is {self.options.epochs} "
+                "and the validation loss was never finite; check the validation videos' sparse data"
+            )
+        _write_curves(frame, outputs)
+        return frame
+
+
 def train(
     options: TrainingOptions,
     model_config: ModelConfig,
@@ -369,157 +638,4 @@ def train(
 
     Returns the training curves (one row per epoch), also written to ``outputs.curves_csv``.
     """
-    device = resolve_device(options.device)
-    dtype = resolve_autocast(options.autocast, device)
-    log.info("device %s, autocast %s, %d threads", device, dtype, torch.get_num_threads())
-    train_set = PairDataset(
-        _load_videos(training_folders),
-        options.frame_interval,
-        options.min_points,
-        options.seed,
-        options.augment,
-        names=[str(f) for f in training_folders],
-    )
-    val_set = PairDataset(
-        _load_videos(validation_folders),
-        options.frame_interval,
-        options.min_points,
-        options.seed + 1,
-        augment=False,
-        names=[str(f) for f in validation_folders],
-    )
-    log.info(
-        "%d training anchor frames in %d videos, %d validation anchor frames in %d videos",
-        len(train_set.anchors),
-        len(training_folders),
-        len(val_set.anchors),
-        len(validation_folders),
-    )
-
-    torch.manual_seed(options.seed)
-    model = FCDenseNet(model_config)
-    log.info("FC-DenseNet %s: %d parameters", model_config.to_dict(), parameter_count(model))
-    model = model.to(device)
-    if options.channels_last:
-        model = model.to(memory_format=torch.channels_last)
-    siamese = SiameseLoss(model, options).train()
-    optimizer, scheduler = make_optimizer(model, options)
-    scaler = torch.amp.GradScaler(device.type, enabled=dtype == torch.float16)
-    schedule = options.schedule
-
-    start_epoch, history, best = 0, [], math.inf
-    if outputs.checkpoint.is_file():
-        saved = torch.load(outputs.checkpoint, map_location=device, weights_only=True)
-        if _compatible(saved, options, model_config):
-            model.load_state_dict(saved["state_dict"])
-            optimizer.load_state_dict(saved["optimizer"])
-            scheduler.load_state_dict(saved["scheduler"])
-            scaler.load_state_dict(saved["scaler"])
-            start_epoch, best = int(saved["epoch"]) + 1, float(saved["best_val_loss"])
-            history = pd.DataFrame(saved["history"]).to_dict("records")
-            log.info("resuming from %s after epoch %d", outputs.checkpoint, start_epoch - 1)
-        else:
-            log.info("ignoring %s: it was written with other options", outputs.checkpoint)
-
-    sampler = EpochSampler(options.pairs_per_epoch)
-    pin = device.type == "cuda"
-    loader = make_loader(train_set, sampler, options.batch_size, options.num_workers, pin)
-    val_loader = make_loader(
-        val_set, EpochSampler(options.validation_pairs), options.batch_size, 0, pin
-    )
-    steps_per_epoch = math.ceil(options.pairs_per_epoch / options.batch_size)
-    run_start, run_steps = time.perf_counter(), 0
-    for epoch in range(start_epoch, options.epochs):
-        sampler.set_epoch(epoch)
-        lambda_2 = schedule.lambda_2(epoch)
-        sums, pairs, skipped, wait = np.zeros(3), 0, 0, 0.0
-        epoch_start = last_log = time.perf_counter()
-        fetch_start = epoch_start
-        for step, batch in enumerate(loader):
-            wait += time.perf_counter() - fetch_start
-            losses = training_step(
-                siamese, _to(batch, device), optimizer, scaler, options, lambda_2
-            )
-            if losses is None:
-                skipped += 1
-                log.warning(
-                    "epoch %d step %d: non-finite loss or gradient, step skipped", epoch, step
-                )
-            else:
-                sums += np.array(losses) * len(batch["K"])
-                pairs += len(batch["K"])
-            scheduler.step()
-            run_steps += 1
-            now = time.perf_counter()
-            if now - last_log >= options.log_every_s:
-                last_log = now
-                rate = (step + 1) * options.batch_size / (now - epoch_start)
-                remaining = (options.epochs - epoch) * steps_per_epoch - step - 1
-                eta = remaining * (now - run_start) / run_steps
-                log.info(
-                    "epoch %d step %d/%d mean loss %.4f: %.2f pairs/s, data wait %.1f %%, ETA %.0f s",
-                    epoch,
-                    step + 1,
-                    steps_per_epoch,
-                    sums[0] / max(pairs, 1),
-                    rate,
-                    100 * wait / (now - epoch_start),
-                    eta,
-                )
-            fetch_start = time.perf_counter()
-        train_seconds = time.perf_counter() - epoch_start
-        record = {
-            "epoch": epoch,
-            "lambda_2": lambda_2,
-            "lr": scheduler.get_last_lr()[0],
-            "train_loss": sums[0] / max(pairs, 1),
-            "train_sfl": sums[1] / max(pairs, 1),
-            "train_dcl": sums[2] / max(pairs, 1),
-            "skipped_steps": skipped,
-            "pairs_per_s": options.pairs_per_epoch / train_seconds,
-            "data_wait_share": wait / train_seconds,
-        }
-        record |= validate(siamese, val_loader, device, dtype, schedule)
-        record["seconds"] = time.perf_counter() - epoch_start
-        history.append(record)
-        log.info(
-            "epoch %d: train %.4f, val %.4f (SFL %.4f, DCL %.4f), %.2f pairs/s, data wait %.1f %%",
-            epoch,
-            record["train_loss"],
-            record["val_loss"],
-            record["val_sfl"],
-            record["val_dcl"],
-            record["pairs_per_s"],
-            100 * record["data_wait_share"],
-        )
-        state = {"state_dict": model.state_dict(), "model": model_config.to_dict()}
-        if record["val_loss"] < best:
-            best = record["val_loss"]
-            _save_atomic(state | {"epoch": epoch, "val_loss": best}, outputs.best_checkpoint)
-            _copy_atomic(outputs.best_checkpoint, outputs.model)
-            log.info("epoch %d: best validation loss so far, wrote %s", epoch, outputs.model)
-        _save_atomic(
-            state
-            | {
-                "epoch": epoch,
-                "best_val_loss": best,
-                "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict(),
-                "scaler": scaler.state_dict(),
-                "options": options.to_dict(),
-                "history": pd.DataFrame(history).to_dict("list"),
-            },
-            outputs.checkpoint,
-        )
-        _write_curves(pd.DataFrame(history), outputs)
-    if not outputs.model.is_file() and outputs.best_checkpoint.is_file():
-        _copy_atomic(outputs.best_checkpoint, outputs.model)
-        log.info("restored %s from %s", outputs.model, outputs.best_checkpoint)
-    frame = pd.DataFrame(history)
-    if frame.empty or not outputs.model.is_file():
-        raise RuntimeError(
-            f"training wrote no model to {outputs.model}: epochs is {options.epochs} and the "
-            "validation loss was never finite; check the validation videos' sparse data"
-        )
-    _write_curves(frame, outputs)
-    return frame
+    return Trainer(options, model_config, training_folders, validation_folders, outputs).train()
