@@ -34,20 +34,20 @@ import numpy as np
 import pandas as pd
 from scipy.ndimage import map_coordinates
 
-from endodepth.camera import Camera, project_points
+from endodepth.camera import Camera, project_points, undistortion_maps
 from endodepth.geometry import invert, project, transform, umeyama
 from endodepth.synthetic.truth import read_truth
 from endodepth.training_data.calibration import load_calibration
 from endodepth.training_data.sfm import read_model
 from endodepth.training_data.sparse_video import load_sparse_video
-from endodepth.training_data.undistortion import read_undistorted, undistortion_maps
+from endodepth.training_data.undistortion import read_undistorted, undistorted_camera
 
 STAGES = ["undistort", "filter_points", "smooth_visibility", "sparse_data"]
 
 
 def calibration_errors(calibration_path: Path, camera: Camera) -> dict:
     calibration = load_calibration(calibration_path)
-    K = calibration.K
+    K = calibration.camera.K
     return {
         "focal_error_percent": 100
         * max(abs(K[0, 0] / camera.fx - 1), abs(K[1, 1] / camera.fy - 1)),
@@ -80,7 +80,8 @@ def sample_depth(depth: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def depth_error(model, points: pd.DataFrame, truth, calibration_path: Path) -> float:
     """Median relative error of the filtered points' depths after one global scale (%)."""
-    maps = undistortion_maps(load_calibration(calibration_path))
+    raw = load_calibration(calibration_path).camera
+    maps = undistortion_maps(raw, undistorted_camera(raw))
     inliers = points.loc[points["inlier"], "point"]
     obs = model.observations[model.observations["point"].isin(inliers)]
     xyz = model.points.set_index("point").loc[obs["point"], ["x", "y", "z"]].to_numpy()

@@ -24,11 +24,11 @@ import torch
 import yaml
 from fold import ROOT, Fold, first_fold
 
-from endodepth.evaluation.fold import dense_truth_evaluation, load_grid, load_truth_on_grid
+from endodepth.evaluation.fold import dense_truth_evaluation, load_truth_on_grid
 from endodepth.evaluation.prediction import load_predictions, predict_video
 from endodepth.learning.model import ModelConfig, load_model
 from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
-from endodepth.training_data.sparse_video import load_sparse_video
+from endodepth.training_data.sparse_video import load_sparse_grid, load_sparse_video
 
 
 def dense_truth_scores(model_path: Path, row: pd.Series, out: Path) -> pd.Series:
@@ -36,11 +36,7 @@ def dense_truth_scores(model_path: Path, row: pd.Series, out: Path) -> pd.Series
     video = load_sparse_video(video_folder / "sparse")
     predictions = out / "predictions.npz"
     predict_video(load_model(model_path), video, predictions, batch_size=8, device="cpu")
-    grid = load_grid(
-        ROOT / "results" / "cameras" / row["camera"] / "calibration.json",
-        video_folder / "undistorted",
-        video,
-    )
+    grid = load_sparse_grid(video_folder / "sparse")
     true_depth, _ = load_truth_on_grid(ROOT / row["truth"], grid, video.frame_index)
     table = dense_truth_evaluation(
         row["video"], load_predictions(predictions)["depth"], video, true_depth

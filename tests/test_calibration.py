@@ -28,9 +28,9 @@ def rendered_calibration():
 
 def test_recovers_rendered_intrinsics(rendered_calibration):
     c = rendered_calibration
-    assert c.K[0, 0] == pytest.approx(CAMERA.fx, rel=0.01)
-    assert c.K[1, 1] == pytest.approx(CAMERA.fy, rel=0.01)
-    assert np.hypot(c.K[0, 2] - CAMERA.cx, c.K[1, 2] - CAMERA.cy) < 1.5
+    assert c.camera.K[0, 0] == pytest.approx(CAMERA.fx, rel=0.01)
+    assert c.camera.K[1, 1] == pytest.approx(CAMERA.fy, rel=0.01)
+    assert np.hypot(c.camera.K[0, 2] - CAMERA.cx, c.camera.K[1, 2] - CAMERA.cy) < 1.5
     assert c.rms_px < 0.5
     assert c.views_used == c.boards_found >= 15
 
@@ -41,7 +41,9 @@ def test_undistortion_matches_the_true_lens(rendered_calibration):
     v, u = np.nonzero(fov_mask(CAMERA))
     pick = np.random.default_rng(0).choice(len(u), 2000, replace=False)
     uv = np.stack([u[pick], v[pick]], axis=1).astype(np.float64)
-    estimated = cv2.undistortPoints(uv[:, None], c.K, c.distortion).reshape(-1, 2)
+    estimated = cv2.undistortPoints(
+        uv[:, None], c.camera.K, np.asarray(c.camera.distortion)
+    ).reshape(-1, 2)
     true = undistort_pixels(uv, CAMERA)
     error_px = np.linalg.norm((estimated - true) * [CAMERA.fx, CAMERA.fy], axis=1)
     assert np.median(error_px) < 1.2
@@ -54,10 +56,10 @@ def test_real_capsule_photos_against_the_makers_matlab_result():
     c = calibrate_camera(images, (7, 6), 2.0, min_views=8, detector="sb")
     assert c.boards_found == 10
     # MATLAB pinhole result (SOURCE.txt): fx 159.59, fy 159.22, cx 160.93, cy 162.17 (0-based).
-    assert c.K[0, 0] == pytest.approx(159.59, rel=0.05)
-    assert c.K[1, 1] == pytest.approx(159.22, rel=0.05)
-    assert np.hypot(c.K[0, 2] - 160.93, c.K[1, 2] - 162.17) < 8.0
-    assert c.distortion[0] == pytest.approx(-0.232, abs=0.03)
+    assert c.camera.K[0, 0] == pytest.approx(159.59, rel=0.05)
+    assert c.camera.K[1, 1] == pytest.approx(159.22, rel=0.05)
+    assert np.hypot(c.camera.K[0, 2] - 160.93, c.camera.K[1, 2] - 162.17) < 8.0
+    assert np.asarray(c.camera.distortion)[0] == pytest.approx(-0.232, abs=0.03)
     assert c.rms_px < 0.8
 
 
@@ -83,9 +85,9 @@ def test_too_few_boards_names_the_video_and_the_counts():
 def test_json_round_trip(rendered_calibration, tmp_path):
     save_calibration(tmp_path / "calibration.json", rendered_calibration)
     loaded = load_calibration(tmp_path / "calibration.json")
-    np.testing.assert_array_equal(loaded.K, rendered_calibration.K)
-    np.testing.assert_array_equal(loaded.distortion, rendered_calibration.distortion)
+    np.testing.assert_array_equal(loaded.camera.K, rendered_calibration.camera.K)
+    assert loaded.camera == rendered_calibration.camera
     assert loaded.rms_px == rendered_calibration.rms_px
     (tmp_path / "bad.json").write_text("{}")
-    with pytest.raises(ValueError, match="bad.json is not a calibration file"):
+    with pytest.raises(ValueError, match="bad.json is not a valid calibration file"):
         load_calibration(tmp_path / "bad.json")

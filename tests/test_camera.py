@@ -1,5 +1,7 @@
 """The radial-tangential camera model against OpenCV (projectPoints, undistortPoints,
-initUndistortRectifyMap)."""
+initUndistortRectifyMap) and the camera.json contract (round trip, schema)."""
+
+import json
 
 import cv2
 import numpy as np
@@ -11,9 +13,11 @@ from endodepth.camera import (
     fov_mask,
     pixel_rays,
     project_points,
+    read_camera,
     undistort,
     undistort_pixels,
-    undistortion_map,
+    undistortion_maps,
+    write_camera,
 )
 
 CAMERA = Camera(
@@ -111,20 +115,50 @@ def test_fov_mask_is_the_circle():
     assert abs(mask.sum() - np.pi * 148.0**2) / (np.pi * 148.0**2) < 0.02
 
 
-def test_undistortion_map_matches_opencv():
-    K_new = np.array([[120.0, 0, 160.0], [0, 120.0, 140.0], [0, 0, 1]])
-    map_u, map_v = undistortion_map(CAMERA, K_new, 300, 260)
-    ref_u, ref_v = cv2.initUndistortRectifyMap(
-        CAMERA.K, DISTORTION, None, K_new, (300, 260), cv2.CV_32FC1
-    )
-    np.testing.assert_allclose(map_u, ref_u, atol=2e-3)
-    np.testing.assert_allclose(map_v, ref_v, atol=2e-3)
+def test_undistortion_maps_follow_the_lens_model():
+    pinhole = Camera.pinhole(np.array([[120.0, 0, 160.0], [0, 120.0, 140.0], [0, 0, 1]]), 300, 260)
+    map_u, map_v = undistortion_maps(CAMERA, pinhole)
+    assert map_u.shape == (260, 300) and map_u.dtype == np.float32
+    v, u = np.mgrid[0:260, 0:300].astype(np.float64)
+    rays = np.stack([(u - 160.0) / 120.0, (v - 140.0) / 120.0, np.ones_like(u)], axis=-1)
+    raw, _ = project_points(rays.reshape(-1, 3), CAMERA)
+    np.testing.assert_allclose(map_u, raw[:, 0].reshape(260, 300), atol=2e-3)
+    np.testing.assert_allclose(map_v, raw[:, 1].reshape(260, 300), atol=2e-3)
 
 
 def test_camera_description_round_trip():
     description = CAMERA.to_dict()
     assert description["distortion"] == list(CAMERA.distortion)
     assert Camera.from_dict(description) == CAMERA
+
+
+def test_camera_file_round_trip(tmp_path):
+    pinhole = Camera.pinhole(CAMERA.K, CAMERA.width, CAMERA.height)
+    for camera in (CAMERA, pinhole):
+        write_camera(tmp_path / "camera.json", camera)
+        assert read_camera(tmp_path / "camera.json") == camera
+    assert "fov" not in json.loads((tmp_path / "camera.json").read_text())
+    np.testing.assert_array_equal(pinhole.K, CAMERA.K)
+    assert pinhole.distortion == (0.0,) * 5 and pinhole.fov_radius == np.inf
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda d: d.pop("height"), "'height' is a required property"),
+        (lambda d: d["K"].update(fx=-160.3), r"K/fx: -160.3 is less than or equal"),
+        (lambda d: d["fov"].update(radius=-1.0), "fov/radius"),
+        (lambda d: d.update(distortion=[0.1, 0.2]), "distortion"),
+    ],
+)
+def test_bad_camera_file_is_rejected_naming_the_file(tmp_path, change, message):
+    description = CAMERA.to_dict()
+    change(description)
+    (tmp_path / "bad_camera.json").write_text(json.dumps(description))
+    with pytest.raises(ValueError, match=rf"bad_camera.json is not a valid camera file.*{message}"):
+        read_camera(tmp_path / "bad_camera.json")
+    with pytest.raises(ValueError, match="missing.json is not a readable camera file"):
+        read_camera(tmp_path / "missing.json")
 
 
 @pytest.mark.parametrize("k1", [-0.34, -0.22])

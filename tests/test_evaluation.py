@@ -5,13 +5,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from endodepth.camera import Camera
 from endodepth.evaluation.fold import (
-    Grid,
     landmarks_to_training_grid,
     sfm_evaluation,
     summarise,
     truth_to_training_grid,
 )
+from endodepth.grid import CropBox, GridMapping
 from endodepth.training_data.sparse_video import SparseVideo
 
 RAW_K = np.array([[180.0, 0.0, 161.0], [0.0, 182.0, 142.5], [0.0, 0.0, 1.0]])
@@ -25,7 +26,13 @@ TRAIN_K = np.array(
         [0, 0, 1],
     ]
 )
-GRID = Grid(RAW_K, DISTORTION, UNDISTORTED_K, TRAIN_K, height=96, width=128)
+GRID = GridMapping(
+    raw=Camera(320, 288, 180.0, 182.0, 161.0, 142.5, tuple(DISTORTION)),
+    undistorted=Camera.pinhole(UNDISTORTED_K, 320, 288),
+    crop=CropBox(x0=32, y0=40, width=256, height=192),
+    height=96,
+    width=128,
+)
 
 
 def raw_pixels_of(points_cam: np.ndarray) -> np.ndarray:

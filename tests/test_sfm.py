@@ -4,7 +4,7 @@ import cv2  # noqa: F401  (cv2 before pycolmap)
 import numpy as np
 import pandas as pd
 import pytest
-from test_undistortion import TRUE_CALIBRATION
+from test_undistortion import LENS
 from training_data_scene import CAMERA, render_terrain
 
 from endodepth.camera import fov_mask
@@ -26,15 +26,13 @@ FRAMES = 24
 def reconstruction(tmp_path_factory):
     root = tmp_path_factory.mktemp("sfm")
     video = render_terrain(FRAMES, seed=7)
-    write_undistorted(
-        root / "undistorted", enumerate(video.frames), TRUE_CALIBRATION, fov_mask(CAMERA), 3
-    )
+    write_undistorted(root / "undistorted", enumerate(video.frames), LENS, fov_mask(CAMERA), 3)
     folder = read_undistorted(root / "undistorted")
     quality = reconstruct(
         folder.images,
         folder.image_names(),
         folder.mask_path,
-        folder.K(),
+        folder.camera().K,
         root / "sfm",
         SfmOptions(attempts=2),
         threads=2,
@@ -119,14 +117,14 @@ def test_quality_checks_name_each_problem(reconstruction):
 def test_unmatchable_video_fails_with_the_cause(tmp_path):
     rng = np.random.default_rng(0)
     frames = [rng.integers(0, 255, (200, 240, 3), dtype=np.uint8) for _ in range(6)]
-    write_undistorted(tmp_path / "u", enumerate(frames), TRUE_CALIBRATION, fov_mask(CAMERA), 3)
+    write_undistorted(tmp_path / "u", enumerate(frames), LENS, fov_mask(CAMERA), 3)
     folder = read_undistorted(tmp_path / "u")
     with pytest.raises(SfmError, match=r"noise\.mp4: SfM registered 0 of 6 frames"):
         reconstruct(
             folder.images,
             folder.image_names(),
             folder.mask_path,
-            folder.K(),
+            folder.camera().K,
             tmp_path / "sfm",
             SfmOptions(attempts=1),
             source="noise.mp4",

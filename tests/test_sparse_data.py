@@ -104,6 +104,7 @@ def test_sparse_video_maps_and_parquet_round_trip(tmp_path, soft_mask):
         visibility=visibility,
         height=96,
         width=128,
+        divisor=32,
         soft_mask=soft_mask,
     )
     assert video.images.shape == (6, 96, 128, 3)
@@ -136,7 +137,16 @@ def test_sparse_video_maps_and_parquet_round_trip(tmp_path, soft_mask):
 def test_statistics_count_points_and_valid_pixels():
     images, poses, points, visibility = plane_scene(3)
     video = build_sparse_video(
-        lambda j: images[j], circle_mask(), K_FULL, np.arange(3), poses, points, visibility, 64, 96
+        lambda j: images[j],
+        circle_mask(),
+        K_FULL,
+        np.arange(3),
+        poses,
+        points,
+        visibility,
+        64,
+        96,
+        32,
     )
     stats = sparse_statistics(video, sfm_points=400)
     per_frame = video.observations.groupby("frame_pos").size()
@@ -159,4 +169,5 @@ def test_training_resolution_must_be_a_multiple_of_32():
             visibility,
             100,
             128,
+            32,
         )

@@ -12,6 +12,7 @@ import trimesh
 
 from endodepth.camera import fov_mask, pixel_rays, project_points
 from endodepth.geometry import invert, rotation_angle_deg, transform
+from endodepth.poses import POSE_COLUMNS
 from endodepth.synthetic.anatomy import make_anatomy
 from endodepth.synthetic.checkerboard import Board
 from endodepth.synthetic.dataset import (
@@ -26,7 +27,7 @@ from endodepth.synthetic.render import Light, Renderer, make_scene
 from endodepth.synthetic.sensor import Sensor
 from endodepth.synthetic.texture import make_slopes, make_texture
 from endodepth.synthetic.trajectory import make_trajectory
-from endodepth.synthetic.truth import POSE_COLUMNS, read_truth
+from endodepth.synthetic.truth import read_truth
 from endodepth.video import read_frames
 
 SMALL = SyntheticConfig(frames=30, width=160, height=144, calibration_frames=8, landmark_frames=5)
@@ -69,7 +70,9 @@ def test_files_follow_the_documented_formats(small_subject):
     description = json.loads((small_subject / "truth/camera.json").read_text())
     assert set(description["K"]) == {"fx", "fy", "cx", "cy"} and len(description["distortion"]) == 5
     poses = pd.read_parquet(small_subject / "truth/poses.parquet")
-    assert list(poses.columns) == POSE_COLUMNS and poses["frame"].tolist() == list(range(30))
+    assert list(poses.columns) == ["frame", *POSE_COLUMNS] and poses["frame"].tolist() == list(
+        range(30)
+    )
     assert truth.depth.shape == (30, 144, 160) and truth.depth.dtype == np.float32
     assert (truth.depth[:, ~fov_mask(camera)] == 0).all()
     assert (truth.depth[:, fov_mask(camera)] > 0).mean() > 0.99

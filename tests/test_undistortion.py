@@ -6,27 +6,19 @@ import numpy as np
 import pytest
 from training_data_scene import CAMERA, render_terrain
 
-from endodepth.camera import fov_mask, undistortion_map
-from endodepth.training_data.calibration import Calibration
+from endodepth.camera import Camera, fov_mask, project_points, undistortion_maps
 from endodepth.training_data.undistortion import (
     frame_from_name,
     frame_name,
     raw_fov_mask,
     read_undistorted,
+    undistorted_camera,
     undistorted_fov_mask,
-    undistortion_maps,
     write_undistorted,
 )
 
-TRUE_CALIBRATION = Calibration(
-    width=CAMERA.width,
-    height=CAMERA.height,
-    K=CAMERA.K,
-    distortion=np.asarray(CAMERA.distortion),
-    rms_px=0.0,
-    views_used=0,
-    boards_found=0,
-    frames_read=0,
+LENS = Camera(
+    CAMERA.width, CAMERA.height, CAMERA.fx, CAMERA.fy, CAMERA.cx, CAMERA.cy, CAMERA.distortion
 )
 
 
@@ -36,8 +28,11 @@ def frames():
 
 
 def test_maps_agree_with_the_lens_model():
-    map_x, map_y = undistortion_maps(TRUE_CALIBRATION)
-    ref_x, ref_y = undistortion_map(CAMERA, CAMERA.K, CAMERA.width, CAMERA.height)
+    map_x, map_y = undistortion_maps(LENS, undistorted_camera(LENS))
+    v, u = np.mgrid[0 : CAMERA.height, 0 : CAMERA.width].astype(np.float64)
+    rays = np.stack([(u - CAMERA.cx) / CAMERA.fx, (v - CAMERA.cy) / CAMERA.fy, np.ones_like(u)], -1)
+    raw, _ = project_points(rays.reshape(-1, 3), CAMERA)
+    ref_x, ref_y = raw[:, 0].reshape(u.shape), raw[:, 1].reshape(u.shape)
     assert np.abs(map_x - ref_x).max() < 1e-3
     assert np.abs(map_y - ref_y).max() < 1e-3
 
@@ -54,7 +49,7 @@ def test_raw_mask_fills_dark_tissue_inside_the_view(frames):
 
 
 def test_undistorted_mask_is_eroded_and_inside_the_view():
-    maps = undistortion_maps(TRUE_CALIBRATION)
+    maps = undistortion_maps(LENS, undistorted_camera(LENS))
     raw = fov_mask(CAMERA)
     mask = undistorted_fov_mask(raw, maps, erosion_px=3)
     unresolved = undistorted_fov_mask(raw, maps, erosion_px=0)
@@ -73,7 +68,7 @@ def test_write_and_read_folder(frames, tmp_path):
     count = write_undistorted(
         tmp_path / "u",
         zip([0, 3, 6, 9, 12, 15], frames, strict=True),
-        TRUE_CALIBRATION,
+        LENS,
         fov_mask(CAMERA),
         2,
     )
@@ -81,7 +76,8 @@ def test_write_and_read_folder(frames, tmp_path):
     folder = read_undistorted(tmp_path / "u")
     assert folder.image_names() == [frame_name(i) for i in [0, 3, 6, 9, 12, 15]]
     assert frame_from_name("000042.png") == 42
-    np.testing.assert_allclose(folder.K(), CAMERA.K)
+    assert folder.camera() == undistorted_camera(LENS)
+    np.testing.assert_allclose(folder.camera().K, CAMERA.K)
     assert json.loads(folder.camera_path.read_text())["width"] == CAMERA.width
     image = folder.read_image(frame_name(3))
     assert image.shape == frames[1].shape and image[folder.mask()].mean() > 20
@@ -90,8 +86,6 @@ def test_write_and_read_folder(frames, tmp_path):
 
 def test_wrong_frame_size_and_missing_folder_are_explained(frames, tmp_path):
     with pytest.raises(ValueError, match="frame 0 is 120x100 but the camera was calibrated"):
-        write_undistorted(
-            tmp_path / "u", [(0, frames[0][::2, ::2])], TRUE_CALIBRATION, fov_mask(CAMERA), 2
-        )
+        write_undistorted(tmp_path / "u", [(0, frames[0][::2, ::2])], LENS, fov_mask(CAMERA), 2)
     with pytest.raises(FileNotFoundError, match="rerun the undistort stage"):
         read_undistorted(tmp_path / "missing")

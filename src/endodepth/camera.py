@@ -1,37 +1,96 @@
-"""The radial-tangential (Brown-Conrady, OpenCV order) endoscope camera model of the project.
+"""The radial-tangential (Brown-Conrady, OpenCV order) endoscope camera model of the project,
+and its one file format (``camera.json``).
 
 A point in the camera frame ``(x, y, z)`` has normalised coordinates ``(x / z, y / z)``; the lens
 moves them to distorted normalised coordinates (:func:`distort`, OpenCV's model with
 ``distortion = [k1, k2, p1, p2, k3]``), and ``K`` maps those to pixels in the OpenCV convention
 (centre of the top-left pixel at (0, 0)). The endoscope sees only a circle of the sensor, the
 field of view (``fov_centre``, ``fov_radius`` in pixels); outside it the image is black.
+
+Every camera file of the pipeline (``truth/camera.json``, the calibrate stage's
+``calibration.json``, ``undistorted/camera.json``, ``sparse/camera.json`` and the cameras of
+``sparse/grid.json``) holds :meth:`Camera.to_dict`, checked against :data:`CAMERA_SCHEMA` when
+read (docs/data-formats.md); :func:`read_camera` and :func:`write_camera` are the file pair.
 """
 
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
+import cv2
+import jsonschema
 import numpy as np
 
+from endodepth.atomic import atomic_path
 from endodepth.geometry import pixel_grid
 
 __all__ = [
+    "CAMERA_SCHEMA",
     "Camera",
+    "check_description",
     "distort",
     "fov_mask",
-    "lens_description",
     "pixel_rays",
     "project_points",
+    "read_camera",
     "undistort",
     "undistort_pixels",
-    "undistortion_map",
+    "undistortion_maps",
+    "write_camera",
+    "write_description",
 ]
+
+MODEL = "OPENCV radial-tangential"
+PIXEL_CONVENTION = "OpenCV: centre of the top-left pixel at (0, 0)"
+DISTORTION_ORDER = ["k1", "k2", "p1", "p2", "k3"]
+
+_POSITIVE = {"type": "number", "exclusiveMinimum": 0}
+CAMERA_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "camera file (camera.json, endodepth.camera.Camera)",
+    "type": "object",
+    "required": ["width", "height", "K", "distortion"],
+    "properties": {
+        "model": {"const": MODEL},
+        "pixel_convention": {"const": PIXEL_CONVENTION},
+        "width": {"type": "integer", "minimum": 1, "description": "image width, pixels"},
+        "height": {"type": "integer", "minimum": 1, "description": "image height, pixels"},
+        "K": {
+            "type": "object",
+            "description": "pinhole intrinsics, pixels",
+            "required": ["fx", "fy", "cx", "cy"],
+            "properties": {
+                "fx": _POSITIVE,
+                "fy": _POSITIVE,
+                "cx": {"type": "number"},
+                "cy": {"type": "number"},
+            },
+        },
+        "distortion": {
+            "type": "array",
+            "description": "[k1, k2, p1, p2, k3]; all 0 for a pinhole (undistorted) camera",
+            "items": {"type": "number"},
+            "minItems": 5,
+            "maxItems": 5,
+        },
+        "distortion_order": {"const": DISTORTION_ORDER},
+        "fov": {
+            "type": "object",
+            "description": "circular field of view, pixels; absent where unknown (no limit)",
+            "required": ["cu", "cv", "radius"],
+            "properties": {"cu": {"type": "number"}, "cv": {"type": "number"}, "radius": _POSITIVE},
+        },
+    },
+}
 
 
 @dataclass(frozen=True)
 class Camera:
     """Intrinsics ``fx, fy, cx, cy`` (pixels), ``distortion`` [k1, k2, p1, p2, k3], image size
-    and the circular field of view (centre (u, v) and radius, pixels)."""
+    and the circular field of view (centre (u, v) and radius, pixels; infinite where unknown)."""
 
     width: int
     height: int
@@ -43,20 +102,50 @@ class Camera:
     fov_centre: tuple[float, float] = field(default=(0.0, 0.0))
     fov_radius: float = np.inf
 
+    @classmethod
+    def pinhole(cls, K: np.ndarray, width: int, height: int) -> Camera:
+        """The distortion-free camera of ``K: (3, 3)`` and an image size."""
+        return cls(
+            width=int(width),
+            height=int(height),
+            fx=float(K[0, 0]),
+            fy=float(K[1, 1]),
+            cx=float(K[0, 2]),
+            cy=float(K[1, 2]),
+        )
+
     @property
     def K(self) -> np.ndarray:
         """Pinhole matrix ``(3, 3)``."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     def to_dict(self) -> dict:
-        """JSON-ready description (the ``truth/camera.json`` format, see docs/synthetic.md)."""
-        fov = {"cu": self.fov_centre[0], "cv": self.fov_centre[1], "radius": self.fov_radius}
-        return lens_description(self.width, self.height, self.K, self.distortion) | {"fov": fov}
+        """JSON-ready description, the ``camera.json`` format (:data:`CAMERA_SCHEMA`); ``fov``
+        only where the field of view is known."""
+        description = {
+            "model": MODEL,
+            "pixel_convention": PIXEL_CONVENTION,
+            "width": int(self.width),
+            "height": int(self.height),
+            "K": {
+                "fx": float(self.fx),
+                "fy": float(self.fy),
+                "cx": float(self.cx),
+                "cy": float(self.cy),
+            },
+            "distortion": [float(d) for d in self.distortion],
+            "distortion_order": DISTORTION_ORDER,
+        }
+        if np.isfinite(self.fov_radius):
+            fov = {"cu": self.fov_centre[0], "cv": self.fov_centre[1], "radius": self.fov_radius}
+            description["fov"] = {key: float(value) for key, value in fov.items()}
+        return description
 
     @classmethod
     def from_dict(cls, description: dict) -> Camera:
-        """Inverse of :meth:`to_dict`."""
-        k, fov = description["K"], description["fov"]
+        """Inverse of :meth:`to_dict` (check the description with :func:`check_description`)."""
+        k = description["K"]
+        fov = description.get("fov", {"cu": 0.0, "cv": 0.0, "radius": np.inf})
         return cls(
             width=int(description["width"]),
             height=int(description["height"]),
@@ -70,23 +159,36 @@ class Camera:
         )
 
 
-def lens_description(width: int, height: int, K: np.ndarray, distortion) -> dict:
-    """The JSON description of an image size, ``K: (3, 3)`` and ``[k1, k2, p1, p2, k3]``
-    shared by ``truth/camera.json`` and the calibrate stage's ``calibration.json``."""
-    return {
-        "model": "OPENCV radial-tangential",
-        "pixel_convention": "OpenCV: centre of the top-left pixel at (0, 0)",
-        "width": int(width),
-        "height": int(height),
-        "K": {
-            "fx": float(K[0, 0]),
-            "fy": float(K[1, 1]),
-            "cx": float(K[0, 2]),
-            "cy": float(K[1, 2]),
-        },
-        "distortion": [float(d) for d in distortion],
-        "distortion_order": ["k1", "k2", "p1", "p2", "k3"],
-    }
+def check_description(description: object, path: str | os.PathLike, schema: dict) -> dict:
+    """``description`` if it satisfies the JSON ``schema``, else ``ValueError`` naming ``path``
+    and the offending key."""
+    try:
+        jsonschema.validate(description, schema)
+    except jsonschema.ValidationError as error:
+        where = "/".join(str(key) for key in error.absolute_path) or "top level"
+        message = f"{path} is not a valid {schema['title']}: {where}: {error.message}"
+        raise ValueError(message) from None
+    return description
+
+
+def write_description(path: str | os.PathLike, description: dict) -> None:
+    """Write a JSON description atomically (indented, sorted keys, final newline)."""
+    with atomic_path(path) as temporary:
+        temporary.write_text(json.dumps(description, indent=2, sort_keys=True) + "\n")
+
+
+def write_camera(path: str | os.PathLike, camera: Camera) -> None:
+    """Write ``camera.json`` (:meth:`Camera.to_dict`) atomically."""
+    write_description(path, camera.to_dict())
+
+
+def read_camera(path: str | os.PathLike) -> Camera:
+    """Read a ``camera.json``; ``ValueError`` naming the file when it is missing or invalid."""
+    try:
+        description = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path} is not a readable camera file ({error})") from error
+    return Camera.from_dict(check_description(description, path, CAMERA_SCHEMA))
 
 
 def distort(xy: np.ndarray, distortion: np.ndarray) -> np.ndarray:
@@ -185,14 +287,15 @@ def fov_mask(camera: Camera) -> np.ndarray:
     return distance <= camera.fov_radius
 
 
-def undistortion_map(
-    camera: Camera, K_new: np.ndarray, width: int, height: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """``cv2.remap`` maps ``(height, width)`` float32 from a pinhole image with ``K_new`` to the
-    raw distorted image of ``camera`` (the same maps as ``cv2.initUndistortRectifyMap``)."""
-    uv = pixel_grid(height, width)
-    normalised = (uv - K_new[:2, 2]) / np.diag(K_new)[:2]
-    points = np.concatenate([normalised, np.ones((height, width, 1))], axis=-1).reshape(-1, 3)
-    raw, _ = project_points(points, camera)
-    raw = raw.reshape(height, width, 2).astype(np.float32)
-    return raw[..., 0], raw[..., 1]
+def undistortion_maps(raw: Camera, pinhole: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """``cv2.remap`` maps ``(pinhole.height, pinhole.width)`` float32 from the image of the
+    distortion-free ``pinhole`` camera to the raw image of ``raw``
+    (``cv2.initUndistortRectifyMap``); the one way the project builds undistortion maps."""
+    return cv2.initUndistortRectifyMap(
+        raw.K,
+        np.asarray(raw.distortion, dtype=np.float64),
+        None,
+        pinhole.K,
+        (pinhole.width, pinhole.height),
+        cv2.CV_32FC1,
+    )

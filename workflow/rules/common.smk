@@ -173,8 +173,4 @@ def report_inputs(wildcards):
             inputs[f"ct_surface_{p}"] = videos.loc[video, "ct_surface"]
         if has(video, "truth"):
             inputs[f"truth_{p}"] = videos.loc[video, "truth"]
-            inputs[f"undistorted_{p}"] = f"results/videos/{video}/undistorted"
-            inputs[f"calibration_{p}"] = (
-                f"results/cameras/{videos.loc[video, 'camera']}/calibration.json"
-            )
     return inputs

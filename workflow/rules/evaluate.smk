@@ -27,8 +27,6 @@ rule evaluate_dense_truth:
     input:
         predictions="results/fold_{patient}/predictions/{video}.npz",
         sparse="results/videos/{video}/sparse",
-        undistorted="results/videos/{video}/undistorted",
-        calibration=video_calibration,
         truth=sheet_file("truth"),
     output:
         "results/fold_{patient}/eval/{video}.dense_truth.parquet",
@@ -53,8 +51,6 @@ rule evaluate_ct:
     input:
         predictions="results/fold_{patient}/predictions/{video}.npz",
         sparse="results/videos/{video}/sparse",
-        undistorted="results/videos/{video}/undistorted",
-        calibration=video_calibration,
         ct_surface=sheet_file("ct_surface"),
         landmarks=sheet_file("landmarks"),
         truth=optional_truth,

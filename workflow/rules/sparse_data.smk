@@ -7,6 +7,7 @@ rule sparse_data:
         model="results/videos/{video}/sfm",
         points="results/videos/{video}/points.parquet",
         visibility="results/videos/{video}/visibility.parquet",
+        calibration=video_calibration,
     output:
         sparse=directory("results/videos/{video}/sparse"),
         stats="results/videos/{video}/sparse_stats.tsv",
@@ -22,5 +23,6 @@ rule sparse_data:
         runtime=10,
     params:
         sparse_data=config["sparse_data"],
+        down_blocks=len(config["model"]["down_layers"]),
     script:
         "../scripts/sparse_data.py"

@@ -4,15 +4,15 @@ import logging
 
 import cv2  # noqa: F401  (before anything that may load pycolmap)
 
-from endodepth.evaluation.fold import dense_truth_evaluation, load_grid, load_truth_on_grid
+from endodepth.evaluation.fold import dense_truth_evaluation, load_truth_on_grid
 from endodepth.evaluation.prediction import load_predictions
 from endodepth.rule_log import log_to
-from endodepth.training_data.sparse_video import load_sparse_video
+from endodepth.training_data.sparse_video import load_sparse_grid, load_sparse_video
 
 log_to(snakemake.log[0])
 predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
-grid = load_grid(snakemake.input.calibration, snakemake.input.undistorted, video)
+grid = load_sparse_grid(snakemake.input.sparse)
 true_depth, _ = load_truth_on_grid(snakemake.input.truth, grid, video.frame_index)
 table = dense_truth_evaluation(
     snakemake.wildcards.video,

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import trimesh
 
-from endodepth.evaluation.fold import load_grid, load_truth_on_grid
+from endodepth.evaluation.fold import load_truth_on_grid
 from endodepth.evaluation.prediction import load_predictions
 from endodepth.evaluation.report import (
     FoldFiles,
@@ -19,7 +19,7 @@ from endodepth.evaluation.report import (
     training_data_tables,
 )
 from endodepth.rule_log import log_to
-from endodepth.training_data.sparse_video import load_sparse_video
+from endodepth.training_data.sparse_video import load_sparse_grid, load_sparse_video
 
 log_to(snakemake.log[0])
 inputs, params = snakemake.input, snakemake.params
@@ -53,7 +53,7 @@ def qualitative_row(patient, video_name, predictions_path, sparse_path, per_fram
         scale = float(predictions["scale"][j])
     true_depth = None
     if f"truth_{patient}" in inputs.keys():
-        grid = load_grid(inputs[f"calibration_{patient}"], inputs[f"undistorted_{patient}"], video)
+        grid = load_sparse_grid(sparse_path)
         truth_folder = inputs[f"truth_{patient}"]
         true_depth = load_truth_on_grid(truth_folder, grid, video.frame_index[j : j + 1])[0][0]
     return {

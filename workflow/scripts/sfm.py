@@ -20,7 +20,7 @@ try:
         undistorted.images,
         undistorted.image_names(),
         undistorted.mask_path,
-        undistorted.K(),
+        undistorted.camera().K,
         snakemake.output.model,
         SfmOptions(**snakemake.params.sfm),
         threads=snakemake.threads,

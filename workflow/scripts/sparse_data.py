@@ -6,10 +6,12 @@ import cv2  # noqa: F401  (cv2 before pycolmap, see docs/training-data.md)
 import pandas as pd
 
 from endodepth.atomic import atomic_path
+from endodepth.learning.model import size_divisor
 from endodepth.rule_log import log_to
+from endodepth.training_data.calibration import load_calibration
 from endodepth.training_data.sfm import read_model
-from endodepth.training_data.sparse_data import build_sparse_video, sparse_statistics
-from endodepth.training_data.sparse_video import save_sparse_video
+from endodepth.training_data.sparse_data import build_sparse_video, network_grid, sparse_statistics
+from endodepth.training_data.sparse_video import save_sparse_grid, save_sparse_video
 from endodepth.training_data.undistortion import read_undistorted
 
 log_to(snakemake.log[0])
@@ -18,9 +20,17 @@ try:
     undistorted = read_undistorted(snakemake.input.undistorted)
     model = read_model(snakemake.input.model)
     points = pd.read_parquet(snakemake.input.points)
+    fov_mask = undistorted.mask()
+    grid = network_grid(
+        load_calibration(snakemake.input.calibration).camera,
+        undistorted.camera(),
+        fov_mask,
+        settings["height"],
+        settings["width"],
+    )
     video = build_sparse_video(
         read_image=lambda j: undistorted.read_image(model.image_names[j]),
-        fov_mask=undistorted.mask(),
+        fov_mask=fov_mask,
         K=model.K,
         frame_index=model.frame_index,
         cam_from_world=model.cam_from_world,
@@ -28,11 +38,13 @@ try:
         visibility=pd.read_parquet(snakemake.input.visibility),
         height=settings["height"],
         width=settings["width"],
+        divisor=size_divisor(snakemake.params.down_blocks),
         soft_mask=settings["soft_mask"],
         count=settings["count"],
     )
     with atomic_path(snakemake.output.sparse) as folder:
         save_sparse_video(folder, video)
+        save_sparse_grid(folder, grid)
     stats = sparse_statistics(video, sfm_points=len(model.points))
     stats = {"video": snakemake.wildcards.video, **stats}
     with atomic_path(snakemake.output.stats) as table:

@@ -18,7 +18,7 @@ try:
     count = write_undistorted(
         snakemake.output[0],
         zip(range(0, len(frames), step), frames[::step], strict=True),
-        calibration,
+        calibration.camera,
         raw_mask,
         settings["mask_erosion_px"],
     )

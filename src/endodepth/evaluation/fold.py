@@ -5,9 +5,9 @@ Each evaluation returns a tidy per-frame table with the columns of ``FRAME_COLUM
 global scale was set); :func:`summarise` turns the per-frame tables of a fold into ``eval.csv``.
 
 Coordinates: predictions live on the training grid of the video's sparse data. Landmarks are
-picked on the raw (distorted) video frame; they reach the training grid through the
-calibration's undistortion and the affine crop-and-resize that relates the undistorted
-intrinsics to the training intrinsics. Dense truth (synthetic data) is resampled to the
+picked on the raw (distorted) video frame; they reach the training grid through the video's
+:class:`endodepth.grid.GridMapping` (``sparse/grid.json``: the calibration's undistortion, then
+the crop and resize of the sparse_data stage). Dense truth (synthetic data) is resampled to the
 training grid through the same mapping, nearest-neighbour, so that each training pixel gets the
 true depth of the ray its image shows.
 """
@@ -15,31 +15,26 @@ true depth of the ray its image shows.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pandas as pd
 
-from endodepth.camera import distort
 from endodepth.evaluation.ct import CtFrameResult, evaluate_frame, frame_summary
 from endodepth.evaluation.imlop import ImlopOptions, Surface
 from endodepth.evaluation.metrics import scaled_depth_errors
 from endodepth.geometry import invert, pixel_grid
+from endodepth.grid import GridMapping
 from endodepth.synthetic.truth import read_truth
-from endodepth.training_data.calibration import Calibration, load_calibration
 from endodepth.training_data.sparse_video import SparseVideo
-from endodepth.training_data.undistortion import read_undistorted
 
 __all__ = [
     "FRAME_COLUMNS",
-    "Grid",
     "SUMMARY_COLUMNS",
     "ct_evaluation",
     "dense_truth_evaluation",
     "landmarks_to_training_grid",
-    "load_grid",
     "load_truth_on_grid",
     "sfm_evaluation",
     "summarise",
@@ -63,45 +58,6 @@ SUMMARY_COLUMNS = [
 SCALINGS = ("depth_scaling", "median")
 SFM_METRICS = ("abs_rel", "rmse_log", "delta_1.25", "delta_1.5625", "delta_1.953125")
 MIN_DEPTH = 1e-6
-
-
-@dataclass(frozen=True)
-class Grid:
-    """How the training grid relates to a raw video frame (undistorted, then cropped and resized).
-
-    ``raw_K, distortion``: the calibration of the raw frames; ``undistorted_K``: the pinhole
-    camera of the undistorted frames; ``K``: the pinhole camera of the training grid
-    ``height x width``.
-    """
-
-    raw_K: np.ndarray
-    distortion: np.ndarray
-    undistorted_K: np.ndarray
-    K: np.ndarray
-    height: int
-    width: int
-
-    @classmethod
-    def of_video(
-        cls, calibration: Calibration, undistorted_K: np.ndarray, video: SparseVideo
-    ) -> Grid:
-        """The grid of ``video``'s sparse data, undistorted with ``calibration``."""
-        return cls(
-            raw_K=calibration.K,
-            distortion=calibration.distortion,
-            undistorted_K=undistorted_K,
-            K=video.K,
-            height=video.height,
-            width=video.width,
-        )
-
-    def undistorted_from_training(self, uv: np.ndarray) -> np.ndarray:
-        scale = np.diag(self.undistorted_K)[:2] / np.diag(self.K)[:2]
-        return (uv - self.K[:2, 2]) * scale + self.undistorted_K[:2, 2]
-
-    def training_from_undistorted(self, uv: np.ndarray) -> np.ndarray:
-        scale = np.diag(self.K)[:2] / np.diag(self.undistorted_K)[:2]
-        return (uv - self.undistorted_K[:2, 2]) * scale + self.K[:2, 2]
 
 
 def rows(video: str, frame: int, evaluation: str, scaling: str, values: dict) -> list[tuple]:
@@ -147,12 +103,9 @@ def sfm_evaluation(
     return pd.DataFrame(table, columns=FRAME_COLUMNS)
 
 
-def truth_to_training_grid(raw_depth: np.ndarray, grid: Grid) -> np.ndarray:
+def truth_to_training_grid(raw_depth: np.ndarray, grid: GridMapping) -> np.ndarray:
     """Resample raw-grid maps ``(N, H_raw, W_raw)`` to the training grid ``(N, H, W)``."""
-    training_uv = pixel_grid(grid.height, grid.width).reshape(-1, 2)
-    undistorted = grid.undistorted_from_training(training_uv)
-    normalised = (undistorted - grid.undistorted_K[:2, 2]) / np.diag(grid.undistorted_K)[:2]
-    raw = distort(normalised, grid.distortion) * np.diag(grid.raw_K)[:2] + grid.raw_K[:2, 2]
+    raw = grid.raw_from_network(pixel_grid(grid.height, grid.width).reshape(-1, 2))
     map_u = raw[:, 0].reshape(grid.height, grid.width).astype(np.float32)
     map_v = raw[:, 1].reshape(grid.height, grid.width).astype(np.float32)
     return np.stack(
@@ -198,13 +151,8 @@ def dense_truth_evaluation(
     return pd.DataFrame(table, columns=FRAME_COLUMNS)
 
 
-def load_grid(calibration: str | Path, undistorted: str | Path, video: SparseVideo) -> Grid:
-    """The grid of ``video`` from the calibrate and undistort stages' files."""
-    return Grid.of_video(load_calibration(calibration), read_undistorted(undistorted).K(), video)
-
-
 def load_truth_on_grid(
-    folder: str | Path, grid: Grid, frames: np.ndarray
+    folder: str | Path, grid: GridMapping, frames: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Synthetic truth of video ``frames``: depth ``(N, H, W)`` mm on the training grid and
     ``cam_from_world (N, 4, 4)``."""
@@ -212,22 +160,16 @@ def load_truth_on_grid(
     return truth_to_training_grid(truth.depth[frames], grid), truth.cam_from_world[frames]
 
 
-def landmarks_to_training_grid(raw_uv: np.ndarray, grid: Grid) -> np.ndarray:
+def landmarks_to_training_grid(raw_uv: np.ndarray, grid: GridMapping) -> np.ndarray:
     """Landmark pixels ``(L, 2)`` picked on the raw video frame -> training-grid pixels."""
-    undistorted = cv2.undistortPoints(
-        raw_uv.reshape(-1, 1, 2).astype(np.float64),
-        grid.raw_K,
-        grid.distortion,
-        P=grid.undistorted_K,
-    )[:, 0]
-    return grid.training_from_undistorted(undistorted)
+    return grid.network_from_raw(raw_uv)
 
 
 def ct_evaluation(
     name: str,
     depth: np.ndarray,
     video: SparseVideo,
-    grid: Grid,
+    grid: GridMapping,
     surface: Surface,
     landmarks: pd.DataFrame,
     n_points: int,

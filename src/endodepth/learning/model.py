@@ -22,7 +22,20 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["FCDenseNet", "ModelConfig", "load_model", "parameter_count", "to_network_input"]
+__all__ = [
+    "FCDenseNet",
+    "ModelConfig",
+    "load_model",
+    "parameter_count",
+    "size_divisor",
+    "to_network_input",
+]
+
+
+def size_divisor(down_blocks: int) -> int:
+    """Height and width of an FC-DenseNet input must be multiples of this: each of the
+    ``down_blocks`` transitions down halves the grid."""
+    return 2**down_blocks
 
 
 @dataclass(frozen=True)
@@ -159,7 +172,7 @@ class FCDenseNet(nn.Module):
     @property
     def divisor(self) -> int:
         """The input's height and width must be multiples of this."""
-        return 2 ** len(self.config.down_layers)
+        return size_divisor(len(self.config.down_layers))
 
     def forward(self, image: torch.Tensor) -> torch.Tensor:
         if image.ndim != 4 or image.shape[1] != 3:

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from endodepth.camera import Camera, undistortion_map
+from endodepth.camera import Camera, undistortion_maps
 
 __all__ = ["contact_sheet", "depth_colour"]
 
@@ -48,7 +48,8 @@ def contact_sheet(
             [0, 0, 1.0],
         ]
     )
-    map_u, map_v = undistortion_map(camera, K_new, camera.width, camera.height)
+    pinhole = Camera.pinhole(K_new, camera.width, camera.height)
+    map_u, map_v = undistortion_maps(camera, pinhole)
     raw = [_label(frames[i], f"frame {i}") for i in chosen]
     undistorted = [
         _label(cv2.remap(frames[i], map_u, map_v, cv2.INTER_LINEAR), "undistorted") for i in chosen

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from endodepth.atomic import atomic_path
+from endodepth.camera import write_camera
 from endodepth.synthetic.anatomy import make_anatomy, write_ply
 from endodepth.synthetic.checkerboard import Board, calibration_video
 from endodepth.synthetic.contact_sheet import contact_sheet
@@ -28,7 +29,7 @@ from endodepth.synthetic.render import Light, Renderer
 from endodepth.synthetic.sensor import Sensor
 from endodepth.synthetic.texture import make_slopes, make_texture
 from endodepth.synthetic.trajectory import make_trajectory
-from endodepth.synthetic.truth import write_camera, write_depth, write_poses
+from endodepth.synthetic.truth import write_depth, write_poses
 from endodepth.video import write_video
 
 __all__ = ["OUTPUTS", "SyntheticConfig", "subject_generators", "synthesize_subject"]

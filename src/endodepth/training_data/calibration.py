@@ -5,6 +5,10 @@ found give sub-pixel corners; ``cv2.calibrateCamera`` then estimates the pinhole
 and the radial-tangential distortion ``[k1, k2, p1, p2, k3]`` (OpenCV's model, the one of
 :mod:`endodepth.camera`; ``k3`` fixed to 0 unless asked for). Pixels follow OpenCV (centre of the
 top-left pixel at (0, 0)).
+
+``calibration.json`` (written by the calibrate stage) is the camera file of
+:mod:`endodepth.camera` (``width, height, K, distortion``) plus the fit's figures ``rms_px,
+views_used, boards_found, frames_read`` (:data:`CALIBRATION_SCHEMA`).
 """
 
 from __future__ import annotations
@@ -18,9 +22,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from endodepth.camera import lens_description
+from endodepth.camera import CAMERA_SCHEMA, Camera, check_description, write_description
 
 __all__ = [
+    "CALIBRATION_SCHEMA",
     "Calibration",
     "CalibrationError",
     "board_points",
@@ -33,6 +38,18 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 SUBPIXEL_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
+_COUNT = {"type": "integer", "minimum": 0}
+CALIBRATION_SCHEMA = CAMERA_SCHEMA | {
+    "title": "calibration file (calibration.json)",
+    "required": CAMERA_SCHEMA["required"] + ["rms_px", "views_used", "boards_found", "frames_read"],
+    "properties": CAMERA_SCHEMA["properties"]
+    | {
+        "rms_px": {"type": "number", "minimum": 0},
+        "views_used": _COUNT,
+        "boards_found": _COUNT,
+        "frames_read": _COUNT,
+    },
+}
 
 
 class CalibrationError(RuntimeError):
@@ -44,27 +61,22 @@ class Calibration:
     """Intrinsics of one camera from its calibration video.
 
     Attributes:
-        width, height: image size in pixels.
-        K: ``(3, 3)`` float64 pinhole matrix (OpenCV pixel convention).
-        distortion: ``(5,)`` float64 ``[k1, k2, p1, p2, k3]``.
+        camera: the lens (image size, ``K``, ``[k1, k2, p1, p2, k3]``; no field of view).
         rms_px: RMS reprojection error of the board corners, pixels.
         views_used: number of frames with a board used in the fit.
         boards_found: number of frames where the board was found.
         frames_read: number of frames searched.
     """
 
-    width: int
-    height: int
-    K: np.ndarray
-    distortion: np.ndarray
+    camera: Camera
     rms_px: float
     views_used: int
     boards_found: int
     frames_read: int
 
     def to_dict(self) -> dict:
-        """JSON-ready description (the ``calibration.json`` format of docs/training-data.md)."""
-        return lens_description(self.width, self.height, self.K, self.distortion) | {
+        """JSON-ready description (the ``calibration.json`` format, :data:`CALIBRATION_SCHEMA`)."""
+        return self.camera.to_dict() | {
             "rms_px": self.rms_px,
             "views_used": self.views_used,
             "boards_found": self.boards_found,
@@ -74,12 +86,8 @@ class Calibration:
     @classmethod
     def from_dict(cls, description: dict) -> Calibration:
         """Inverse of :meth:`to_dict`."""
-        k = description["K"]
         return cls(
-            width=int(description["width"]),
-            height=int(description["height"]),
-            K=np.array([[k["fx"], 0.0, k["cx"]], [0.0, k["fy"], k["cy"]], [0.0, 0.0, 1.0]]),
-            distortion=np.asarray(description["distortion"], dtype=np.float64),
+            camera=Camera.from_dict(description),
             rms_px=float(description["rms_px"]),
             views_used=int(description["views_used"]),
             boards_found=int(description["boards_found"]),
@@ -189,11 +197,17 @@ def calibrate_camera(
         len(chosen),
         rms,
     )
+    lens = np.asarray(distortion, dtype=np.float64).reshape(-1)[:5]
     return Calibration(
-        width=size[0],
-        height=size[1],
-        K=np.asarray(K, dtype=np.float64),
-        distortion=np.asarray(distortion, dtype=np.float64).reshape(-1)[:5],
+        camera=Camera(
+            width=size[0],
+            height=size[1],
+            fx=float(K[0, 0]),
+            fy=float(K[1, 1]),
+            cx=float(K[0, 2]),
+            cy=float(K[1, 2]),
+            distortion=tuple(float(d) for d in lens),
+        ),
         rms_px=float(rms),
         views_used=len(chosen),
         boards_found=len(all_corners),
@@ -203,18 +217,17 @@ def calibrate_camera(
 
 def save_calibration(path: str | Path, calibration: Calibration) -> None:
     """Write ``calibration`` as JSON to ``path`` atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(path.name + ".tmp")
-    temporary.write_text(json.dumps(calibration.to_dict(), indent=2))
-    temporary.replace(path)
+    write_description(path, calibration.to_dict())
 
 
 def load_calibration(path: str | Path) -> Calibration:
-    """Read a calibration written by :func:`save_calibration`."""
+    """Read a calibration written by :func:`save_calibration`; ``ValueError`` naming the file
+    when it is missing or invalid."""
     try:
-        return Calibration.from_dict(json.loads(Path(path).read_text()))
-    except (OSError, KeyError, ValueError) as error:
+        description = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as error:
         raise ValueError(
             f"{path} is not a calibration file ({error}); rerun the calibrate stage"
         ) from error
+    check_description(description, path, CALIBRATION_SCHEMA)
+    return Calibration.from_dict(description)

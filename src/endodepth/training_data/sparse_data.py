@@ -1,7 +1,8 @@
 """Sparse-form training data of one video (paper, "Training Data").
 
 The undistorted frames are cropped to the field of view and downsampled to the training
-resolution; the intrinsics follow (:func:`crop_intrinsics`). Each filtered SfM point gets the
+resolution; the intrinsics follow (:func:`crop_intrinsics`), and :func:`network_grid` records the
+crop as the :class:`endodepth.grid.GridMapping` of the video (``sparse/grid.json``). Each filtered SfM point gets the
 sparse soft mask value of eq. 5, ``1 - exp(-n / sigma)`` with ``n`` the number of frames that
 see it and ``sigma`` the mean of ``n`` over the points; every (smoothed) visible point is
 projected (eqs. 1-2) into its frames and kept where it lands inside the image and the mask with
@@ -12,36 +13,27 @@ sparse depth map (eq. 3), sparse flow map (eq. 4) and sparse soft mask (eq. 5) o
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import pandas as pd
 
+from endodepth.camera import Camera
 from endodepth.geometry import project
+from endodepth.grid import CropBox, GridMapping
 from endodepth.training_data.sparse_video import SparseVideo
 
 __all__ = [
-    "CropBox",
     "build_sparse_video",
     "crop_box",
     "crop_intrinsics",
+    "network_grid",
     "project_visible_points",
     "resize_frame",
     "resize_mask",
     "soft_mask_weights",
     "sparse_statistics",
 ]
-
-
-@dataclass(frozen=True)
-class CropBox:
-    """Pixel rectangle ``[x0, x0 + width) x [y0, y0 + height)`` of the undistorted image."""
-
-    x0: int
-    y0: int
-    width: int
-    height: int
 
 
 def crop_box(mask: np.ndarray, height: int, width: int) -> CropBox:
@@ -75,6 +67,14 @@ def crop_intrinsics(K: np.ndarray, box: CropBox, height: int, width: int) -> np.
     adjusted[0, 2] = (K[0, 2] - box.x0 + 0.5) * sx - 0.5
     adjusted[1, 2] = (K[1, 2] - box.y0 + 0.5) * sy - 0.5
     return adjusted
+
+
+def network_grid(
+    raw: Camera, undistorted: Camera, fov_mask: np.ndarray, height: int, width: int
+) -> GridMapping:
+    """The grid mapping of a video: ``raw`` (calibrated) camera, ``undistorted`` pinhole camera,
+    the :func:`crop_box` of ``fov_mask: (H0, W0)`` bool and the network size ``height x width``."""
+    return GridMapping(raw, undistorted, crop_box(fov_mask, height, width), height, width)
 
 
 def resize_frame(image: np.ndarray, box: CropBox, height: int, width: int) -> np.ndarray:
@@ -150,6 +150,7 @@ def build_sparse_video(
     visibility: pd.DataFrame,
     height: int,
     width: int,
+    divisor: int,
     soft_mask: str = "soft",
     count: str = "track",
 ) -> SparseVideo:
@@ -163,12 +164,14 @@ def build_sparse_video(
         cam_from_world: ``(N, 4, 4)`` world-to-camera poses.
         points: inlier points ``point, x, y, z, track_length``.
         visibility: smoothed visibility ``frame_pos, point`` (points not in ``points`` ignored).
+        divisor: ``height`` and ``width`` must be multiples of it (the network's,
+            :func:`endodepth.learning.model.size_divisor`).
         soft_mask: ``"soft"`` (eq. 5) or ``"binary"`` (weight 1, the authors' final code).
         count: ``n`` of eq. 5: ``"track"`` (frames SfM triangulated the point from) or
             ``"smoothed"`` (frames it is visible in after smoothing).
     """
-    if height % 32 or width % 32:
-        raise ValueError(f"training resolution {height}x{width} must be a multiple of 32")
+    if height % divisor or width % divisor:
+        raise ValueError(f"training resolution {height}x{width} must be a multiple of {divisor}")
     box = crop_box(fov_mask, height, width)
     mask = resize_mask(fov_mask, box, height, width)
     K_train = crop_intrinsics(K, box, height, width)

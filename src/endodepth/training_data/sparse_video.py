@@ -8,8 +8,9 @@ registered frames (``frame_index[j]`` is the frame's index in the video).
 
 On disk (one folder per video, written by the ``sparse_data`` stage)::
 
-    camera.json         {"width", "height", "fx", "fy", "cx", "cy"}: pinhole intrinsics, OpenCV pixels
-    frames.parquet      frame_pos, frame, qw, qx, qy, qz, tx, ty, tz   (cam_from_world)
+    camera.json         pinhole camera at training resolution (endodepth.camera format)
+    grid.json           raw -> undistorted -> cropped -> training grid (endodepth.grid format)
+    frames.parquet      frame_pos, frame, qw, qx, qy, qz, tx, ty, tz   (endodepth.poses table)
     points.parquet      point, x, y, z, track_length, weight          (world frame, SfM units)
     observations.parquet frame_pos, point, u, v, depth                (smoothed visibility, inside
                                                                        the mask, depth > 0)
@@ -19,7 +20,6 @@ On disk (one folder per video, written by the ``sparse_data`` stage)::
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -27,13 +27,22 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from endodepth.geometry import make_pose, matrix_from_quaternion, project, quaternion_from_matrix
+from endodepth.camera import Camera, read_camera, write_camera
+from endodepth.geometry import project
+from endodepth.grid import GridMapping, read_grid, write_grid
+from endodepth.poses import read_pose_table, write_pose_table
 
-__all__ = ["SparseVideo", "load_sparse_video", "save_sparse_video"]
+__all__ = [
+    "SparseVideo",
+    "load_sparse_grid",
+    "load_sparse_video",
+    "save_sparse_grid",
+    "save_sparse_video",
+]
 
 OBSERVATION_COLUMNS = ["frame_pos", "point", "u", "v", "depth"]
 POINT_COLUMNS = ["point", "x", "y", "z", "track_length", "weight"]
-POSE_COLUMNS = ["qw", "qx", "qy", "qz", "tx", "ty", "tz"]
+GRID_FILE = "grid.json"
 
 
 @dataclass(frozen=True)
@@ -164,17 +173,9 @@ def save_sparse_video(folder: str | Path, video: SparseVideo) -> None:
     """Write ``video`` to ``folder`` in the layout of this module's docstring."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    fx, fy, cx, cy = video.K[0, 0], video.K[1, 1], video.K[0, 2], video.K[1, 2]
-    camera = {"width": video.width, "height": video.height, "fx": fx, "fy": fy, "cx": cx, "cy": cy}
-    (folder / "camera.json").write_text(json.dumps({k: float(v) for k, v in camera.items()}))
-    poses = [
-        np.concatenate([quaternion_from_matrix(pose[:3, :3]), pose[:3, 3]])
-        for pose in video.cam_from_world
-    ]
-    frames = pd.DataFrame(np.asarray(poses).reshape(-1, 7), columns=POSE_COLUMNS)
-    frames.insert(0, "frame", np.asarray(video.frame_index, dtype=np.int64))
-    frames.insert(0, "frame_pos", np.arange(len(video), dtype=np.int64))
-    frames.to_parquet(folder / "frames.parquet", index=False)
+    write_camera(folder / "camera.json", Camera.pinhole(video.K, video.width, video.height))
+    index = {"frame_pos": np.arange(len(video)), "frame": video.frame_index}
+    write_pose_table(folder / "frames.parquet", index, video.cam_from_world)
     video.points[POINT_COLUMNS].to_parquet(folder / "points.parquet", index=False)
     video.observations[OBSERVATION_COLUMNS].to_parquet(folder / "observations.parquet", index=False)
     np.save(folder / "images.npy", video.images)
@@ -198,19 +199,24 @@ def load_sparse_video(folder: str | Path, mmap: bool = False) -> SparseVideo:
             f"{folder} is not a sparse-data folder: missing {', '.join(missing)}; "
             "rerun the sparse_data stage for this video"
         )
-    camera = json.loads((folder / "camera.json").read_text())
-    K = np.array(
-        [[camera["fx"], 0.0, camera["cx"]], [0.0, camera["fy"], camera["cy"]], [0.0, 0.0, 1.0]]
-    )
-    frames = pd.read_parquet(folder / "frames.parquet").sort_values("frame_pos")
-    poses = frames[POSE_COLUMNS].to_numpy(np.float64)
-    cam_from_world = np.stack([make_pose(matrix_from_quaternion(p[:4]), p[4:]) for p in poses])
+    frames, cam_from_world = read_pose_table(folder / "frames.parquet", ["frame_pos", "frame"])
     return SparseVideo(
         images=np.load(folder / "images.npy", mmap_mode="r" if mmap else None),
         mask=np.load(folder / "mask.npy").astype(bool),
-        K=K,
+        K=read_camera(folder / "camera.json").K,
         frame_index=frames["frame"].to_numpy(np.int64),
-        cam_from_world=cam_from_world.reshape(-1, 4, 4),
+        cam_from_world=cam_from_world,
         points=pd.read_parquet(folder / "points.parquet"),
         observations=pd.read_parquet(folder / "observations.parquet"),
     )
+
+
+def save_sparse_grid(folder: str | Path, grid: GridMapping) -> None:
+    """Write the video's grid mapping (``grid.json``) into its sparse-data ``folder``."""
+    write_grid(Path(folder) / GRID_FILE, grid)
+
+
+def load_sparse_grid(folder: str | Path) -> GridMapping:
+    """The grid mapping written by :func:`save_sparse_grid`: how the training grid of the
+    sparse data relates to the raw video frames."""
+    return read_grid(Path(folder) / GRID_FILE)

@@ -1,7 +1,8 @@
 """Undistortion of a video and its field-of-view mask (paper, "Data Preprocessing").
 
 Frames are resampled to a pinhole camera with the calibration's ``K`` (same size, same focal
-length and principal point: only the lens distortion is removed). The black border of the
+length and principal point: only the lens distortion is removed; :func:`undistorted_camera`), with
+the maps of :func:`endodepth.camera.undistortion_maps`. The black border of the
 endoscope is found from the video itself (pixels that stay dark in every frame), mapped into the
 undistorted image and eroded, so that SfM and the sparse data ignore it. Pixels follow OpenCV.
 
@@ -9,12 +10,11 @@ On disk (one folder per video, written by the ``undistort`` stage)::
 
     images/000042.png   undistorted RGB frames, named by their index in the video
     fov_mask.png        uint8, 255 inside the eroded field of view, 0 outside
-    camera.json         {"width", "height", "fx", "fy", "cx", "cy"}: the pinhole camera
+    camera.json         the pinhole camera (endodepth.camera format, distortion 0)
 """
 
 from __future__ import annotations
 
-import json
 import shutil
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from endodepth.training_data.calibration import Calibration
+from endodepth.camera import Camera, read_camera, undistortion_maps, write_camera
 
 __all__ = [
     "FRAME_NAME_DIGITS",
@@ -33,8 +33,8 @@ __all__ = [
     "raw_fov_mask",
     "read_undistorted",
     "undistort_frame",
+    "undistorted_camera",
     "undistorted_fov_mask",
-    "undistortion_maps",
     "write_undistorted",
 ]
 
@@ -84,16 +84,9 @@ def _dark_border_seeds(region: np.ndarray) -> list[tuple[int, int]]:
     return [(x, y) for x, y in border if region[y, x] == 0]
 
 
-def undistortion_maps(calibration: Calibration) -> tuple[np.ndarray, np.ndarray]:
-    """``cv2.remap`` maps ``(H, W)`` float32 from the pinhole image (same ``K``) to the raw one."""
-    return cv2.initUndistortRectifyMap(
-        calibration.K,
-        calibration.distortion,
-        None,
-        calibration.K,
-        (calibration.width, calibration.height),
-        cv2.CV_32FC1,
-    )
+def undistorted_camera(raw: Camera) -> Camera:
+    """The pinhole camera of the undistorted frames: ``raw``'s size and ``K``, no distortion."""
+    return Camera.pinhole(raw.K, raw.width, raw.height)
 
 
 def undistort_frame(frame: np.ndarray, maps: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -141,14 +134,9 @@ class UndistortedFolder:
         """Frame image names, sorted by frame index."""
         return sorted((p.name for p in self.images.glob("*.png")), key=frame_from_name)
 
-    def camera(self) -> dict:
-        """The pinhole camera: ``width, height, fx, fy, cx, cy`` (OpenCV pixels)."""
-        return json.loads(self.camera_path.read_text())
-
-    def K(self) -> np.ndarray:
-        """Pinhole matrix ``(3, 3)``."""
-        c = self.camera()
-        return np.array([[c["fx"], 0.0, c["cx"]], [0.0, c["fy"], c["cy"]], [0.0, 0.0, 1.0]])
+    def camera(self) -> Camera:
+        """The pinhole camera of the frames (OpenCV pixels)."""
+        return read_camera(self.camera_path)
 
     def mask(self) -> np.ndarray:
         """Eroded field of view ``(H, W)`` bool."""
@@ -173,11 +161,12 @@ class UndistortedFolder:
 def write_undistorted(
     folder: str | Path,
     frames: Iterable[tuple[int, np.ndarray]],
-    calibration: Calibration,
+    raw: Camera,
     raw_mask: np.ndarray,
     erosion_px: int,
 ) -> int:
-    """Undistort ``(frame index, (H, W, 3) uint8 RGB)`` pairs into ``folder``; returns the count.
+    """Undistort ``(frame index, (H, W, 3) uint8 RGB)`` pairs of the ``raw`` camera (its
+    calibration) into ``folder``; returns the count.
 
     Writes the layout of the module docstring into a temporary sibling folder, renamed to
     ``folder`` (which must not exist) when complete.
@@ -189,23 +178,21 @@ def write_undistorted(
     if out.folder.exists():
         shutil.rmtree(out.folder)
     out.images.mkdir(parents=True)
-    maps = undistortion_maps(calibration)
+    pinhole = undistorted_camera(raw)
+    maps = undistortion_maps(raw, pinhole)
     count = 0
     for index, frame in frames:
-        if frame.shape[:2] != (calibration.height, calibration.width):
+        if frame.shape[:2] != (raw.height, raw.width):
             raise ValueError(
                 f"frame {index} is {frame.shape[1]}x{frame.shape[0]} but the camera was "
-                f"calibrated at {calibration.width}x{calibration.height}"
+                f"calibrated at {raw.width}x{raw.height}"
             )
         image = cv2.cvtColor(undistort_frame(frame, maps), cv2.COLOR_RGB2BGR)
         cv2.imwrite(str(out.images / frame_name(index)), image)
         count += 1
     mask = undistorted_fov_mask(raw_mask, maps, erosion_px)
     cv2.imwrite(str(out.mask_path), mask.astype(np.uint8) * 255)
-    camera = {"width": calibration.width, "height": calibration.height}
-    camera |= {k: float(v) for k, v in zip(["fx", "fy"], np.diag(calibration.K)[:2], strict=True)}
-    camera |= {"cx": float(calibration.K[0, 2]), "cy": float(calibration.K[1, 2])}
-    out.camera_path.write_text(json.dumps(camera, indent=2))
+    write_camera(out.camera_path, pinhole)
     out.folder.rename(folder)
     return count
 
