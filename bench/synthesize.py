@@ -21,7 +21,7 @@ from pathlib import Path  # noqa: E402
 import yaml  # noqa: E402
 
 from endodepth.synthetic.checkerboard import Board  # noqa: E402
-from endodepth.synthetic.dataset import SyntheticConfig, synthesize_subject  # noqa: E402
+from endodepth.synthetic.dataset import SyntheticOptions, synthesize_subject  # noqa: E402
 
 
 def main() -> None:
@@ -29,7 +29,7 @@ def main() -> None:
     config_file = yaml.safe_load(
         (Path(__file__).resolve().parents[1] / "config/config.yaml").read_text()
     )
-    config = SyntheticConfig.from_mapping(config_file["synthetic"])
+    config = SyntheticOptions.from_config(config_file["synthetic"])
     board = config_file["calibration"]["board"]
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()

@@ -23,7 +23,7 @@ import torch
 import yaml
 from fold import Fold, first_fold
 
-from endodepth.learning.model import FCDenseNet, ModelConfig, parameter_count
+from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
 from endodepth.learning.training import (
     SiameseLoss,
@@ -59,8 +59,8 @@ def fold_videos(config: dict) -> tuple[list[SparseVideo], str]:
 
 def benchmark(config_path: Path, steps: int, warmup: int) -> dict:
     config = yaml.safe_load(config_path.read_text())
-    options = TrainingOptions.from_dict(config["training"])
-    model_config = ModelConfig.from_dict(config["model"])
+    options = TrainingOptions.from_config(config["training"])
+    model_config = ModelOptions.from_config(config["model"])
     videos, source = fold_videos(config)
     dataset = PairDataset(
         videos, options.frame_interval, options.min_points, options.seed, options.augment

@@ -24,9 +24,14 @@ import torch
 import yaml
 from fold import ROOT, Fold, first_fold
 
-from endodepth.evaluation.fold import dense_truth_evaluation, load_grid, load_truth_on_grid
-from endodepth.evaluation.prediction import load_predictions, predict_video
-from endodepth.learning.model import ModelConfig, load_model
+from endodepth.evaluation.fold import (
+    DenseTruthOptions,
+    dense_truth_evaluation,
+    load_grid,
+    load_truth_on_grid,
+)
+from endodepth.evaluation.prediction import PredictionOptions, load_predictions, predict_video
+from endodepth.learning.model import ModelOptions, load_model
 from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
 from endodepth.training_data.sparse_video import load_sparse_video
 
@@ -35,7 +40,7 @@ def dense_truth_scores(model_path: Path, row: pd.Series, out: Path) -> pd.Series
     video_folder = ROOT / "results" / "videos" / row["video"]
     video = load_sparse_video(video_folder / "sparse")
     predictions = out / "predictions.npz"
-    predict_video(load_model(model_path), video, predictions, batch_size=8, device="cpu")
+    predict_video(load_model(model_path), video, predictions, PredictionOptions(), device="cpu")
     grid = load_grid(
         ROOT / "results" / "cameras" / row["camera"] / "calibration.json",
         video_folder / "undistorted",
@@ -43,7 +48,12 @@ def dense_truth_scores(model_path: Path, row: pd.Series, out: Path) -> pd.Series
     )
     true_depth, _ = load_truth_on_grid(ROOT / row["truth"], grid, video.frame_index)
     table = dense_truth_evaluation(
-        row["video"], load_predictions(predictions)["depth"], video, true_depth
+        row["video"],
+        load_predictions(predictions)["depth"],
+        video,
+        true_depth,
+        DenseTruthOptions(),
+        PredictionOptions(),
     )
     return table.groupby(["scaling", "metric"])["value"].mean()
 
@@ -64,8 +74,8 @@ def main() -> None:
     fold = first_fold(config)
     outputs = TrainingOutputs.in_folder(arguments.out)
     train(
-        TrainingOptions.from_dict(settings),
-        ModelConfig.from_dict(config["model"]),
+        TrainingOptions.from_config(settings),
+        ModelOptions.from_config(config["model"]),
         Fold.sparse_folders(fold.training),
         Fold.sparse_folders(fold.validation),
         outputs,

@@ -112,7 +112,7 @@ evaluation:
   prediction:
     batch_size: 8
     epsilon: 1.0e-8
-    min_relative_depth: 0.0
+    min_relative_depth: null
   dense_truth:
     max_depth_mm: null
   ct:

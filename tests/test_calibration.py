@@ -10,7 +10,9 @@ from training_data_scene import CAMERA, board_poses, render_checkerboard
 from endodepth.camera import fov_mask, project_points, undistort_pixels
 from endodepth.geometry import transform
 from endodepth.training_data.calibration import (
+    BoardOptions,
     CalibrationError,
+    CalibrationOptions,
     board_points,
     calibrate_camera,
     find_board,
@@ -23,7 +25,7 @@ MIROCAM = Path("/work/shared/data/endoslam_capsule_calib/MiroCam")
 
 @pytest.fixture(scope="module")
 def rendered_calibration():
-    return calibrate_camera(render_checkerboard(30, seed=3), (9, 6), 2.0, min_views=5)
+    return calibrate_camera(render_checkerboard(30, seed=3), CalibrationOptions(min_views=5))
 
 
 def test_recovers_rendered_intrinsics(rendered_calibration):
@@ -51,7 +53,9 @@ def test_undistortion_matches_the_true_lens(rendered_calibration):
 @pytest.mark.skipif(not MIROCAM.is_dir(), reason="real calibration photos not available")
 def test_real_capsule_photos_against_the_makers_matlab_result():
     images = [cv2.imread(str(p)) for p in sorted(MIROCAM.glob("*.jpg"))]
-    c = calibrate_camera(images, (7, 6), 2.0, min_views=8, detector="sb")
+    c = calibrate_camera(
+        images, CalibrationOptions(board=BoardOptions((7, 6), 2.0), min_views=8, detector="sb")
+    )
     assert c.boards_found == 10
     # MATLAB pinhole result (SOURCE.txt): fx 159.59, fy 159.22, cx 160.93, cy 162.17 (0-based).
     assert c.K[0, 0] == pytest.approx(159.59, rel=0.05)
@@ -77,7 +81,7 @@ def test_corners_are_subpixel_accurate(detector):
 def test_too_few_boards_names_the_video_and_the_counts():
     frames = list(render_checkerboard(3, seed=1)) + [np.full((200, 240, 3), 90, np.uint8)] * 4
     with pytest.raises(CalibrationError, match=r"calib\.mp4: .* found in 3 of 7 frames, .*8"):
-        calibrate_camera(frames, (9, 6), 2.0, min_views=8, source="calib.mp4")
+        calibrate_camera(frames, CalibrationOptions(min_views=8), source="calib.mp4")
 
 
 def test_json_round_trip(rendered_calibration, tmp_path):

@@ -12,6 +12,7 @@ from endodepth.evaluation.fold import (
     summarise,
     truth_to_training_grid,
 )
+from endodepth.evaluation.prediction import PredictionOptions
 from endodepth.training_data.sparse_video import SparseVideo
 
 RAW_K = np.array([[180.0, 0.0, 161.0], [0.0, 182.0, 142.5], [0.0, 0.0, 1.0]])
@@ -93,7 +94,7 @@ def tiny_video(depth: np.ndarray) -> SparseVideo:
 def test_sfm_evaluation_of_a_prediction_right_up_to_scale_is_perfect():
     depth = np.random.default_rng(2).uniform(5, 40, (16, 24))
     video = tiny_video(depth)
-    table = sfm_evaluation("v", np.stack([depth, depth]) / 7.0, video)
+    table = sfm_evaluation("v", np.stack([depth, depth]) / 7.0, video, PredictionOptions())
     values = table.set_index(["frame", "scaling", "metric"])["value"]
     for frame in [3, 8]:
         for scaling in ["depth_scaling", "median"]:
@@ -106,7 +107,7 @@ def test_sfm_evaluation_matches_hand_computed_abs_rel():
     video = tiny_video(depth)
     prediction = np.full((2, 16, 24), 1.0)
     prediction[0, :8] = 2.0
-    table = sfm_evaluation("v", prediction, video)
+    table = sfm_evaluation("v", prediction, video, PredictionOptions())
     first = table[(table.frame == 3) & (table.scaling == "depth_scaling")].set_index("metric")
     obs = video.observations[video.observations.frame_pos == 0]
     pixels = obs.drop_duplicates(["u", "v"])

@@ -65,13 +65,13 @@ def test_depth_scaling_scale_drops_shallow_points_like_the_released_code():
     assert scale == pytest.approx((0.5 * 2 + 1 * 0.5) / 1.5)
 
 
-@pytest.mark.parametrize("min_relative_depth", [0.0, 0.5])
+@pytest.mark.parametrize("min_relative_depth", [None, 0.5])
 def test_depth_scaling_scale_agrees_with_the_training_layer(min_relative_depth):
     rng = np.random.default_rng(2)
     pred = rng.uniform(0.5, 2.0, (2, 1, 16, 20))
     sparse = np.where(rng.uniform(size=pred.shape) < 0.1, rng.uniform(5, 40, pred.shape), 0.0)
     mask = np.where(sparse > 0, rng.uniform(0.2, 1.0, pred.shape), 0.0)
-    layer = DepthScaling(min_relative_depth=min_relative_depth or None)
+    layer = DepthScaling(min_relative_depth=min_relative_depth)
     scales = layer.scale(*(torch.from_numpy(a) for a in (pred, sparse, mask)))
     for frame, expected in enumerate(scales.flatten().tolist()):
         ours = depth_scaling_scale(

@@ -8,13 +8,13 @@ from torch import nn
 
 from endodepth.learning.model import (
     FCDenseNet,
-    ModelConfig,
+    ModelOptions,
     load_model,
     parameter_count,
     to_network_input,
 )
 
-SMALL = ModelConfig(
+SMALL = ModelOptions(
     first_channels=8, growth=4, down_layers=(2, 2), bottleneck_layers=2, up_layers=(2, 2)
 )
 
@@ -40,7 +40,7 @@ def test_output_shape_and_activation() -> None:
     torch.manual_seed(0)
     image = torch.randn(2, 3, 32, 48)
     linear = FCDenseNet(SMALL).eval()
-    absolute = FCDenseNet(ModelConfig(**{**SMALL.to_dict(), "output": "abs"})).eval()
+    absolute = FCDenseNet(ModelOptions(**{**SMALL.to_dict(), "output": "abs"})).eval()
     assert linear(image).min() > 0  # the final bias starts at 1
     torch.nn.init.constant_(linear.final_conv.bias, 0.0)
     absolute.load_state_dict(linear.state_dict())

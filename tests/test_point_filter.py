@@ -10,6 +10,7 @@ from scipy.spatial import cKDTree
 
 from endodepth.geometry import make_pose
 from endodepth.training_data.point_filter import (
+    PointFilterOptions,
     filter_points,
     mode_window,
     statistical_inliers,
@@ -86,7 +87,9 @@ def photometric_model() -> tuple[SfmModel, np.ndarray, list[np.ndarray]]:
 def test_photometric_filter_flags_points_too_bright_for_their_depth():
     model, wrong, images = photometric_model()
     table = filter_points(
-        model, ["photometric"], read_image=lambda name: images[int(name[:6])], keep_fraction=0.9
+        model,
+        PointFilterOptions(methods=("photometric",), keep_fraction=0.9),
+        read_image=lambda name: images[int(name[:6])],
     )
     flagged = ~table["inlier_photometric"].to_numpy()
     assert flagged[wrong].all()
@@ -96,13 +99,15 @@ def test_photometric_filter_flags_points_too_bright_for_their_depth():
 def test_table_keeps_every_point_with_its_flags():
     model, _, images = photometric_model()
     methods = ["statistical", "photometric", "triangulation_angle"]
-    table = filter_points(model, methods, lambda n: images[0], neighbours=5)
+    table = filter_points(
+        model, PointFilterOptions(methods=tuple(methods), neighbours=5), lambda n: images[0]
+    )
     assert len(table) == len(model.points)
     flags = [f"inlier_{name}" for name in methods]
     assert list(table.columns[-4:]) == [*flags, "inlier"]
     np.testing.assert_array_equal(table["inlier"], table[flags].all(axis=1))
     with pytest.raises(ValueError, match="unknown point filters"):
-        filter_points(model, ["median"])
+        filter_points(model, PointFilterOptions(methods=("median",)))
 
 
 def stereo_model(baseline: float, depths: np.ndarray) -> SfmModel:
@@ -132,7 +137,10 @@ def test_triangulation_angle_is_the_widest_ray_pair():
     model = stereo_model(2.0, depths)
     expected = np.degrees(2 * np.arctan2(1.0, depths))  # outer cameras, symmetric about the point
     np.testing.assert_allclose(triangulation_angles(model), expected, rtol=1e-12)
-    table = filter_points(model, ["triangulation_angle"], min_angle_deg=5.0)
+    table = filter_points(
+        model,
+        PointFilterOptions(methods=("triangulation_angle",), min_triangulation_angle_deg=5.0),
+    )
     np.testing.assert_array_equal(table["inlier"], expected >= 5.0)
     assert table["inlier"].tolist() == [True, True, True, False]
 

@@ -8,6 +8,7 @@ from kornia.geometry.camera.perspective import project_points as kornia_project
 
 from endodepth.geometry import make_pose, transform
 from endodepth.training_data.sparse_data import (
+    SparseDataOptions,
     build_sparse_video,
     crop_box,
     crop_intrinsics,
@@ -102,9 +103,7 @@ def test_sparse_video_maps_and_parquet_round_trip(tmp_path, soft_mask):
         cam_from_world=poses,
         points=points,
         visibility=visibility,
-        height=96,
-        width=128,
-        soft_mask=soft_mask,
+        options=SparseDataOptions(height=96, width=128, soft_mask=soft_mask),
     )
     assert video.images.shape == (6, 96, 128, 3)
     weights = video.points["weight"].to_numpy()
@@ -136,7 +135,14 @@ def test_sparse_video_maps_and_parquet_round_trip(tmp_path, soft_mask):
 def test_statistics_count_points_and_valid_pixels():
     images, poses, points, visibility = plane_scene(3)
     video = build_sparse_video(
-        lambda j: images[j], circle_mask(), K_FULL, np.arange(3), poses, points, visibility, 64, 96
+        lambda j: images[j],
+        circle_mask(),
+        K_FULL,
+        np.arange(3),
+        poses,
+        points,
+        visibility,
+        SparseDataOptions(height=64, width=96),
     )
     stats = sparse_statistics(video, sfm_points=400)
     per_frame = video.observations.groupby("frame_pos").size()
@@ -157,6 +163,5 @@ def test_training_resolution_must_be_a_multiple_of_32():
             poses,
             points,
             visibility,
-            100,
-            128,
+            SparseDataOptions(height=100, width=128),
         )

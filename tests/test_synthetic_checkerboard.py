@@ -8,12 +8,12 @@ import pytest
 from endodepth.camera import distort, fov_mask, project_points
 from endodepth.geometry import transform
 from endodepth.synthetic.checkerboard import Board, board_poses, calibration_video
-from endodepth.synthetic.dataset import SyntheticConfig, subject_generators
+from endodepth.synthetic.dataset import SyntheticOptions, subject_generators
 from endodepth.synthetic.endoscope import make_endoscope
 from endodepth.video import read_frames, write_video
 
 BOARD = Board((9, 6), 2.0)
-CONFIG = SyntheticConfig()
+CONFIG = SyntheticOptions()
 
 
 def default_calibration(subject: str, tmp_path):

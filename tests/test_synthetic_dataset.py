@@ -16,7 +16,7 @@ from endodepth.synthetic.anatomy import make_anatomy
 from endodepth.synthetic.checkerboard import Board
 from endodepth.synthetic.dataset import (
     OUTPUTS,
-    SyntheticConfig,
+    SyntheticOptions,
     subject_generators,
     synthesize_subject,
 )
@@ -29,7 +29,7 @@ from endodepth.synthetic.trajectory import make_trajectory
 from endodepth.synthetic.truth import POSE_COLUMNS, read_truth
 from endodepth.video import read_frames
 
-SMALL = SyntheticConfig(frames=30, width=160, height=144, calibration_frames=8, landmark_frames=5)
+SMALL = SyntheticOptions(frames=30, width=160, height=144, calibration_frames=8, landmark_frames=5)
 BOARD = Board((9, 6), 2.0)
 SUBJECTS = ["patient1", "patient2", "patient3", "patient4", "patient5", "cadaver1"]
 
@@ -142,7 +142,7 @@ def test_landmarks_lie_no_deeper_than_the_depth_limit(small_subject):
 
 
 def test_trajectory_stays_inside_the_cavity_away_from_the_wall():
-    config = SyntheticConfig()
+    config = SyntheticOptions()
     for subject in SUBJECTS:
         rng = subject_generators(config.seed, subject)
         anatomy = make_anatomy(rng["anatomy"])
@@ -166,7 +166,7 @@ def test_trajectory_stays_inside_the_cavity_away_from_the_wall():
 
 @pytest.fixture(scope="module")
 def patient3_views():
-    config = SyntheticConfig()
+    config = SyntheticOptions()
     rng = subject_generators(config.seed, "patient3")
     anatomy = make_anatomy(rng["anatomy"])
     camera = make_endoscope(rng["endoscope"], config.width, config.height)
@@ -212,7 +212,7 @@ def test_texture_gives_sift_hundreds_of_features(patient3_views):
 
 def test_unknown_config_key_is_named():
     with pytest.raises(ValueError, match="framez"):
-        SyntheticConfig.from_mapping({"framez": 3})
+        SyntheticOptions.from_config({"framez": 3})
 
 
 def test_trajectory_too_long_for_the_cavity_is_reported():

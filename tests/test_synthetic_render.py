@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 from endodepth.camera import Camera, fov_mask
 from endodepth.geometry import invert, make_pose, transform
 from endodepth.synthetic.anatomy import Anatomy, make_anatomy
-from endodepth.synthetic.dataset import SyntheticConfig, subject_generators
+from endodepth.synthetic.dataset import SyntheticOptions, subject_generators
 from endodepth.synthetic.endoscope import make_endoscope
 from endodepth.synthetic.render import Light, Renderer, cast, make_scene
 from endodepth.synthetic.texture import Texture, make_texture
@@ -113,10 +113,10 @@ def test_point_light_at_the_camera_falls_off_with_the_square_of_the_distance(dis
 
 @pytest.fixture(scope="module")
 def patient1():
-    rng = subject_generators(SyntheticConfig().seed, "patient1")
+    rng = subject_generators(SyntheticOptions().seed, "patient1")
     anatomy = make_anatomy(rng["anatomy"])
     camera = make_endoscope(rng["endoscope"], 320, 288)
-    poses = make_trajectory(rng["trajectory"], anatomy, 100, SyntheticConfig().mean_step_mm)
+    poses = make_trajectory(rng["trajectory"], anatomy, 100, SyntheticOptions().mean_step_mm)
     texture = make_texture(rng["texture"], anatomy.length)
     return anatomy, camera, poses, Renderer(anatomy, texture, camera, Light())
 

@@ -8,11 +8,11 @@ import pytest
 import torch
 from surface_scene import make_video, surface_mesh
 
-from endodepth.learning.model import ModelConfig, load_model
+from endodepth.learning.model import ModelOptions, load_model
 from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
 from endodepth.training_data.sparse_video import save_sparse_video
 
-MODEL = ModelConfig(
+MODEL = ModelOptions(
     first_channels=8, growth=4, down_layers=(2, 2, 2), bottleneck_layers=2, up_layers=(2, 2, 2)
 )
 OPTIONS = TrainingOptions(
@@ -135,20 +135,3 @@ def test_non_finite_loss_skips_the_step(folders, tmp_path) -> None:
     for name, value in initial.items():
         if "running" not in name and "num_batches" not in name:
             assert torch.equal(value, trained[name]), name
-
-
-def test_schema_defaults_are_the_dataclass_defaults() -> None:
-    from pathlib import Path
-
-    import yaml
-
-    schema = yaml.safe_load(
-        (Path(__file__).parents[1] / "workflow/schemas/config.schema.yaml").read_text()
-    )["properties"]
-    for section, defaults in [
-        ("training", TrainingOptions().to_dict()),
-        ("model", ModelConfig().to_dict()),
-    ]:
-        properties = schema[section]["properties"]
-        assert set(properties) == set(defaults)
-        assert {k: p["default"] for k, p in properties.items()} == defaults

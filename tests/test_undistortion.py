@@ -9,6 +9,7 @@ from training_data_scene import CAMERA, render_terrain
 from endodepth.camera import fov_mask, undistortion_map
 from endodepth.training_data.calibration import Calibration
 from endodepth.training_data.undistortion import (
+    UndistortionOptions,
     frame_from_name,
     frame_name,
     raw_fov_mask,
@@ -43,14 +44,14 @@ def test_maps_agree_with_the_lens_model():
 
 
 def test_raw_mask_finds_the_circular_view(frames):
-    found, true = raw_fov_mask(frames), fov_mask(CAMERA)
+    found, true = raw_fov_mask(frames, UndistortionOptions().mask_threshold), fov_mask(CAMERA)
     assert (found & true).sum() / (found | true).sum() > 0.98
 
 
 def test_raw_mask_fills_dark_tissue_inside_the_view(frames):
     dark = frames.copy()
     dark[:, 90:110, 100:130] = 0
-    assert raw_fov_mask(dark)[95:105, 105:125].all()
+    assert raw_fov_mask(dark, UndistortionOptions().mask_threshold)[95:105, 105:125].all()
 
 
 def test_undistorted_mask_is_eroded_and_inside_the_view():

@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from endodepth.training_data.visibility import smooth_visibility
+from endodepth.training_data.visibility import VisibilityOptions, smooth_visibility
 
 
 def table_of(matrix: np.ndarray) -> pd.DataFrame:
@@ -25,7 +25,7 @@ def test_hand_made_matrix_range_2():
     expected = np.zeros((8, 3), dtype=bool)
     expected[1:5, 0] = True
     expected[[0, 1, 5, 6, 7], 1] = True
-    smoothed = smooth_visibility(table_of(seen), 8, 2)
+    smoothed = smooth_visibility(table_of(seen), 8, VisibilityOptions(range=2))
     np.testing.assert_array_equal(matrix_of(smoothed, (8, 3)), expected)
     np.testing.assert_array_equal(matrix_of(smoothed[smoothed["observed"]], (8, 3)), seen)
 
@@ -37,14 +37,16 @@ def test_random_matrix_against_naive_loop():
         naive = np.zeros_like(seen)
         for j, n in zip(*np.nonzero(seen), strict=True):
             naive[max(j - visibility_range, 0) : j + visibility_range, n] = True
-        smoothed = smooth_visibility(table_of(seen), 60, visibility_range)
+        smoothed = smooth_visibility(table_of(seen), 60, VisibilityOptions(range=visibility_range))
         np.testing.assert_array_equal(matrix_of(smoothed, seen.shape), naive)
         assert not smoothed.duplicated(["frame_pos", "point"]).any()
 
 
 def test_range_zero_keeps_sfm_visibility_and_sorts():
     seen = np.random.default_rng(1).random((10, 7)) < 0.3
-    smoothed = smooth_visibility(table_of(seen).sample(frac=1, random_state=0), 10, 0)
+    smoothed = smooth_visibility(
+        table_of(seen).sample(frac=1, random_state=0), 10, VisibilityOptions(range=0)
+    )
     np.testing.assert_array_equal(matrix_of(smoothed, seen.shape), seen)
     assert smoothed["observed"].all()
     assert smoothed.equals(smoothed.sort_values(["frame_pos", "point"], ignore_index=True))
@@ -52,4 +54,6 @@ def test_range_zero_keeps_sfm_visibility_and_sorts():
 
 def test_frame_outside_the_registered_frames_is_an_error():
     with pytest.raises(ValueError, match=r"frame positions must lie in \[0, 5\)"):
-        smooth_visibility(pd.DataFrame({"frame_pos": [5], "point": [0]}), 5, 3)
+        smooth_visibility(
+            pd.DataFrame({"frame_pos": [5], "point": [0]}), 5, VisibilityOptions(range=3)
+        )

@@ -308,7 +308,7 @@ properties:
   model:
     type: object
     additionalProperties: false
-    description: The monocular depth network (FC-DenseNet, src/endodepth/model.py, docs/training.md).
+    description: The monocular depth network (FC-DenseNet, src/endodepth/learning/model.py, docs/training.md).
     properties:
       first_channels:
         type: integer
@@ -345,7 +345,7 @@ properties:
   training:
     type: object
     additionalProperties: false
-    description: Siamese training per fold (rule `train`, src/endodepth/training.py, docs/training.md).
+    description: Siamese training per fold (rule `train`, src/endodepth/learning/training.py, docs/training.md).
     properties:
       seed:
         type: integer
@@ -423,8 +423,10 @@ properties:
         description: Epsilon of the depth scaling layer (eq. 6, paper 1e-8); also guards the losses' divisions.
       depth_scaling_min_relative_depth:
         type: [number, "null"]
+        exclusiveMinimum: 0
+        maximum: 1
         default: null
-        description: When set (authors' code, 0.5), only sparse points deeper than this fraction of the frame's mean sparse depth set the scale.
+        description: Shallow-point filter of the depth scaling layer; null (paper) lets every sparse point set the scale, a fraction (authors' code, 0.5) only the sparse points deeper than this fraction of the frame's mean sparse depth.
       warp_mask_threshold:
         type: number
         minimum: 0
@@ -502,11 +504,11 @@ properties:
             default: 1.0e-8
             description: Epsilon of the Depth Scaling layer (eq. 6) when scaling predictions (paper, 1e-8).
           min_relative_depth:
-            type: number
-            minimum: 0
+            type: [number, "null"]
+            exclusiveMinimum: 0
             maximum: 1
-            default: 0.0
-            description: Depth Scaling uses only sparse points deeper than this fraction of the frame's mean sparse depth (paper, 0; the authors' code, 0.5).
+            default: null
+            description: Shallow-point filter of the Depth Scaling of predictions; null (paper) lets every sparse point set the scale, a fraction (authors' code, 0.5) only the sparse points deeper than this fraction of the frame's mean sparse depth (as training.depth_scaling_min_relative_depth).
       dense_truth:
         type: object
         additionalProperties: false

@@ -7,7 +7,7 @@ import pandas as pd
 from endodepth.evaluation.fold import summarise
 from endodepth.rule_log import log_to
 
-log_to(snakemake.log[0])
+log_to(snakemake.log[0], f"evaluation of fold {snakemake.wildcards.patient}")
 per_frame = pd.concat([pd.read_parquet(path) for path in snakemake.input], ignore_index=True)
 per_frame.insert(0, "fold", f"fold_{snakemake.wildcards.patient}")
 per_frame.to_parquet(snakemake.output.per_frame, index=False)

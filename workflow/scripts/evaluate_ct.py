@@ -3,21 +3,20 @@
 import cv2  # noqa: F401  (before anything that may load pycolmap)
 import pandas as pd
 
-from endodepth.evaluation.ct import read_surface, write_registered_clouds
+from endodepth.evaluation.ct import CtOptions, read_surface, write_registered_clouds
 from endodepth.evaluation.fold import ct_evaluation, load_grid, load_truth_on_grid
 from endodepth.evaluation.imlop import ImlopOptions
 from endodepth.evaluation.prediction import load_predictions
 from endodepth.rule_log import log_to
 from endodepth.training_data.sparse_video import load_sparse_video
 
-log_to(snakemake.log[0])
+log_to(snakemake.log[0], f"CT-based evaluation of {snakemake.input.predictions}")
 predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
 grid = load_grid(snakemake.input.calibration, snakemake.input.undistorted, video)
 truth = None
 if snakemake.input.truth:
     truth = load_truth_on_grid(snakemake.input.truth[0], grid, video.frame_index)
-ct = snakemake.params.ct
 table, results = ct_evaluation(
     snakemake.wildcards.video,
     predictions["depth"],
@@ -25,9 +24,8 @@ table, results = ct_evaluation(
     grid,
     read_surface(snakemake.input.ct_surface, threads=snakemake.threads),
     pd.read_csv(snakemake.input.landmarks),
-    n_points=ct["n_points"],
-    seed=ct["seed"],
-    options=ImlopOptions(**snakemake.params.imlop),
+    CtOptions.from_config(snakemake.params.ct),
+    ImlopOptions.from_config(snakemake.params.imlop),
     truth=truth,
 )
 if not results:

@@ -4,12 +4,17 @@ import logging
 
 import cv2  # noqa: F401  (before anything that may load pycolmap)
 
-from endodepth.evaluation.fold import dense_truth_evaluation, load_grid, load_truth_on_grid
-from endodepth.evaluation.prediction import load_predictions
+from endodepth.evaluation.fold import (
+    DenseTruthOptions,
+    dense_truth_evaluation,
+    load_grid,
+    load_truth_on_grid,
+)
+from endodepth.evaluation.prediction import PredictionOptions, load_predictions
 from endodepth.rule_log import log_to
 from endodepth.training_data.sparse_video import load_sparse_video
 
-log_to(snakemake.log[0])
+log_to(snakemake.log[0], f"dense-truth evaluation of {snakemake.input.predictions}")
 predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
 grid = load_grid(snakemake.input.calibration, snakemake.input.undistorted, video)
@@ -19,8 +24,8 @@ table = dense_truth_evaluation(
     predictions["depth"],
     video,
     true_depth,
-    max_depth_mm=snakemake.params.dense_truth["max_depth_mm"],
-    epsilon=snakemake.params.prediction["epsilon"],
+    DenseTruthOptions.from_config(snakemake.params.dense_truth),
+    PredictionOptions.from_config(snakemake.params.prediction),
 )
 table.to_parquet(snakemake.output[0], index=False)
 logging.info("scored %d frames", table["frame"].nunique())

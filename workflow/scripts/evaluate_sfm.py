@@ -3,19 +3,18 @@
 import logging
 
 from endodepth.evaluation.fold import sfm_evaluation
-from endodepth.evaluation.prediction import load_predictions
+from endodepth.evaluation.prediction import PredictionOptions, load_predictions
 from endodepth.rule_log import log_to
 from endodepth.training_data.sparse_video import load_sparse_video
 
-log_to(snakemake.log[0])
+log_to(snakemake.log[0], f"SfM-based evaluation of {snakemake.input.predictions}")
 predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
 table = sfm_evaluation(
     snakemake.wildcards.video,
     predictions["depth"],
     video,
-    epsilon=snakemake.params.prediction["epsilon"],
-    min_relative_depth=snakemake.params.prediction["min_relative_depth"],
+    PredictionOptions.from_config(snakemake.params.prediction),
 )
 table.to_parquet(snakemake.output[0], index=False)
 logging.info("scored %d frames", table["frame"].nunique())

@@ -6,28 +6,19 @@ import cv2  # noqa: F401  (cv2 before pycolmap, see docs/training-data.md)
 
 from endodepth.atomic import atomic_path
 from endodepth.rule_log import log_to
-from endodepth.training_data.point_filter import filter_points
+from endodepth.training_data.point_filter import PointFilterOptions, filter_points
 from endodepth.training_data.sfm import read_model
 from endodepth.training_data.undistortion import read_undistorted
 
-log_to(snakemake.log[0])
-settings = snakemake.params.filter_points
-try:
-    model = read_model(snakemake.input.model)
-    undistorted = read_undistorted(snakemake.input.undistorted)
-    points = filter_points(
-        model,
-        settings["methods"],
-        read_image=undistorted.read_image,
-        neighbours=settings["neighbours"],
-        std_ratio=settings["std_ratio"],
-        keep_fraction=settings["keep_fraction"],
-        min_angle_deg=settings["min_triangulation_angle_deg"],
-    )
-    with atomic_path(snakemake.output[0]) as table:
-        points.to_parquet(table, index=False)
-    flags = points.filter(like="inlier").mean()
-    logging.info("%d points; inlier fractions: %s", len(points), flags.round(4).to_dict())
-except Exception:
-    logging.exception("point filtering of %s failed", snakemake.input.model)
-    raise
+log_to(snakemake.log[0], f"point filtering of {snakemake.input.model}")
+model = read_model(snakemake.input.model)
+undistorted = read_undistorted(snakemake.input.undistorted)
+points = filter_points(
+    model,
+    PointFilterOptions.from_config(snakemake.params.filter_points),
+    read_image=undistorted.read_image,
+)
+with atomic_path(snakemake.output[0]) as table:
+    points.to_parquet(table, index=False)
+flags = points.filter(like="inlier").mean()
+logging.info("%d points; inlier fractions: %s", len(points), flags.round(4).to_dict())

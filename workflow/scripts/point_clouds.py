@@ -7,7 +7,7 @@ from endodepth.evaluation.prediction import load_predictions, write_point_cloud
 from endodepth.rule_log import log_to
 from endodepth.training_data.sparse_video import load_sparse_video
 
-log_to(snakemake.log[0])
+log_to(snakemake.log[0], f"point clouds of {snakemake.input.predictions}")
 predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
 folder = Path(snakemake.output[0])

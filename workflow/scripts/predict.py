@@ -3,22 +3,19 @@
 import cv2  # noqa: F401  (before anything that may load pycolmap; see the README)
 import torch
 
-from endodepth.evaluation.prediction import predict_video
+from endodepth.evaluation.prediction import PredictionOptions, predict_video
 from endodepth.learning.model import load_model
 from endodepth.learning.training import resolve_device
 from endodepth.rule_log import log_to
 from endodepth.training_data.sparse_video import load_sparse_video
 
-log_to(snakemake.log[0])
+log_to(snakemake.log[0], f"prediction of {snakemake.input.sparse}")
 torch.set_num_threads(snakemake.threads)
-options = snakemake.params.prediction
 device = resolve_device(snakemake.params.device)
 predict_video(
     load_model(snakemake.input.model, map_location=device),
     load_sparse_video(snakemake.input.sparse),
     snakemake.output[0],
-    batch_size=options["batch_size"],
+    PredictionOptions.from_config(snakemake.params.prediction),
     device=str(device),
-    epsilon=options["epsilon"],
-    min_relative_depth=options["min_relative_depth"],
 )

@@ -21,7 +21,7 @@ from endodepth.evaluation.report import (
 from endodepth.rule_log import log_to
 from endodepth.training_data.sparse_video import load_sparse_video
 
-log_to(snakemake.log[0])
+log_to(snakemake.log[0], "report")
 inputs, params = snakemake.input, snakemake.params
 folds = [
     FoldFiles(f"fold_{p}", Path(s), Path(f), Path(c))

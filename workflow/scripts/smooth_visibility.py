@@ -7,21 +7,17 @@ import pandas as pd
 from endodepth.atomic import atomic_path
 from endodepth.rule_log import log_to
 from endodepth.training_data.sfm import read_model
-from endodepth.training_data.visibility import smooth_visibility
+from endodepth.training_data.visibility import VisibilityOptions, smooth_visibility
 
-log_to(snakemake.log[0])
-try:
-    model = read_model(snakemake.input.model)
-    points = pd.read_parquet(snakemake.input.points)
-    inliers = points.loc[points["inlier"], "point"]
-    observed = model.observations[model.observations["point"].isin(inliers)]
-    visibility = smooth_visibility(
-        observed, len(model.frame_index), snakemake.params.visibility["range"]
-    )
-    visibility.insert(1, "frame", model.frame_index[visibility["frame_pos"].to_numpy()])
-    with atomic_path(snakemake.output[0]) as table:
-        visibility.to_parquet(table, index=False)
-    logging.info("%d observations smoothed to %d", len(observed), len(visibility))
-except Exception:
-    logging.exception("visibility smoothing of %s failed", snakemake.input.model)
-    raise
+log_to(snakemake.log[0], f"visibility smoothing of {snakemake.input.model}")
+model = read_model(snakemake.input.model)
+points = pd.read_parquet(snakemake.input.points)
+inliers = points.loc[points["inlier"], "point"]
+observed = model.observations[model.observations["point"].isin(inliers)]
+visibility = smooth_visibility(
+    observed, len(model.frame_index), VisibilityOptions.from_config(snakemake.params.visibility)
+)
+visibility.insert(1, "frame", model.frame_index[visibility["frame_pos"].to_numpy()])
+with atomic_path(snakemake.output[0]) as table:
+    visibility.to_parquet(table, index=False)
+logging.info("%d observations smoothed to %d", len(observed), len(visibility))

@@ -1,13 +1,13 @@
 """Rule synthesize: one synthetic subject (see docs/synthetic.md)."""
 
-import logging
 from pathlib import Path
 
 from endodepth.rule_log import log_to
 from endodepth.synthetic.checkerboard import Board
-from endodepth.synthetic.dataset import OUTPUTS, SyntheticConfig, synthesize_subject
+from endodepth.synthetic.dataset import OUTPUTS, SyntheticOptions, synthesize_subject
+from endodepth.training_data.calibration import BoardOptions
 
-log_to(snakemake.log[0])
+log_to(snakemake.log[0], f"synthesis of {snakemake.wildcards.subject}")
 folder = Path(snakemake.output.video).parent
 expected = {folder / name for name in OUTPUTS} | {folder / "truth"}
 declared = {Path(path) for path in snakemake.output}
@@ -15,14 +15,10 @@ if declared != expected:
     raise ValueError(
         f"rule synthesize must declare {sorted(map(str, expected))}, got {sorted(map(str, declared))}"
     )
-board = snakemake.params.board
-try:
-    synthesize_subject(
-        snakemake.wildcards.subject,
-        SyntheticConfig.from_mapping(dict(snakemake.params.synthetic)),
-        Board(tuple(board["inner_corners"]), float(board["square_mm"])),
-        folder,
-    )
-except Exception:
-    logging.exception("synthesis of %s failed", snakemake.wildcards.subject)
-    raise
+board = BoardOptions.from_config(snakemake.params.board)
+synthesize_subject(
+    snakemake.wildcards.subject,
+    SyntheticOptions.from_config(snakemake.params.synthetic),
+    Board(board.inner_corners, float(board.square_mm)),
+    folder,
+)

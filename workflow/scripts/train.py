@@ -4,38 +4,33 @@ The body runs only as the main script: the spawned data-loader workers import th
 (as ``__mp_main__``, without the ``snakemake`` object).
 """
 
-import logging
 from pathlib import Path
 
 import torch
 
-from endodepth.learning.model import ModelConfig
+from endodepth.learning.model import ModelOptions
 from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
 from endodepth.rule_log import log_to
 
 
 def main() -> None:
-    log_to(snakemake.log[0])
-    try:
-        torch.set_num_threads(snakemake.threads)
-        fold = Path(snakemake.output.model).parent
-        outputs = TrainingOutputs(
-            model=Path(snakemake.output.model),
-            curves_csv=Path(snakemake.output.curves_csv),
-            curves_png=Path(snakemake.output.curves_png),
-            checkpoint=fold / "checkpoints" / "last.pt",
-            best_checkpoint=fold / "checkpoints" / "best.pt",
-        )
-        train(
-            TrainingOptions.from_dict(snakemake.params.training),
-            ModelConfig.from_dict(snakemake.params.model),
-            snakemake.input.training,
-            snakemake.input.validation,
-            outputs,
-        )
-    except Exception:
-        logging.exception("training of fold %s failed", snakemake.wildcards.patient)
-        raise
+    log_to(snakemake.log[0], f"training of fold {snakemake.wildcards.patient}")
+    torch.set_num_threads(snakemake.threads)
+    fold = Path(snakemake.output.model).parent
+    outputs = TrainingOutputs(
+        model=Path(snakemake.output.model),
+        curves_csv=Path(snakemake.output.curves_csv),
+        curves_png=Path(snakemake.output.curves_png),
+        checkpoint=fold / "checkpoints" / "last.pt",
+        best_checkpoint=fold / "checkpoints" / "best.pt",
+    )
+    train(
+        TrainingOptions.from_config(snakemake.params.training),
+        ModelOptions.from_config(snakemake.params.model),
+        snakemake.input.training,
+        snakemake.input.validation,
+        outputs,
+    )
 
 
 if __name__ == "__main__":

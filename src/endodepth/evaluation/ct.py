@@ -14,6 +14,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import trimesh
@@ -22,9 +23,11 @@ from scipy import ndimage
 from endodepth.atomic import atomic_path
 from endodepth.evaluation.imlop import ImlopOptions, ImlopResult, Similarity, Surface, register
 from endodepth.geometry import backproject, rotation_angle_deg, transform, umeyama
+from endodepth.options import StageOptions
 
 __all__ = [
     "CtFrameResult",
+    "CtOptions",
     "evaluate_frame",
     "frame_summary",
     "initial_alignment",
@@ -40,6 +43,17 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CtOptions(StageOptions):
+    """The point sampling of the CT-based evaluation (config section ``evaluation.ct``, see the
+    schema): ``n_points`` per frame, frame ``f`` of a video drawn with seed ``seed + f``."""
+
+    section: ClassVar[str] = "evaluation.ct"
+
+    n_points: int = 3000
+    seed: int = 0
 
 
 @dataclass(frozen=True)

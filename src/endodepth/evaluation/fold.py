@@ -17,22 +17,26 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import cv2
 import numpy as np
 import pandas as pd
 
 from endodepth.camera import distort
-from endodepth.evaluation.ct import CtFrameResult, evaluate_frame, frame_summary
+from endodepth.evaluation.ct import CtFrameResult, CtOptions, evaluate_frame, frame_summary
 from endodepth.evaluation.imlop import ImlopOptions, Surface
 from endodepth.evaluation.metrics import scaled_depth_errors
+from endodepth.evaluation.prediction import PredictionOptions
 from endodepth.geometry import invert, pixel_grid
+from endodepth.options import StageOptions
 from endodepth.synthetic.truth import read_truth
 from endodepth.training_data.calibration import Calibration, load_calibration
 from endodepth.training_data.sparse_video import SparseVideo
 from endodepth.training_data.undistortion import read_undistorted
 
 __all__ = [
+    "DenseTruthOptions",
     "FRAME_COLUMNS",
     "Grid",
     "SUMMARY_COLUMNS",
@@ -117,14 +121,14 @@ def sfm_evaluation(
     name: str,
     depth: np.ndarray,
     video: SparseVideo,
-    epsilon: float = 1e-8,
-    min_relative_depth: float = 0.0,
+    prediction: PredictionOptions,
 ) -> pd.DataFrame:
     """Paper Table I: prediction vs the sparse SfM depth of every registered frame.
 
     ``depth: (N, H, W)`` predictions of the N registered frames of ``video``. The scale is
-    set per frame by the Depth Scaling layer (eq. 6, soft mask as M) or by the median ratio;
-    the metrics are scored at the frame's valid sparse positions.
+    set per frame by the Depth Scaling layer (eq. 6, soft mask as M, ``prediction.epsilon``
+    and ``prediction.min_relative_depth``) or by the median ratio; the metrics are scored at
+    the frame's valid sparse positions.
     """
     table = []
     for j in range(len(video)):
@@ -139,8 +143,8 @@ def sfm_evaluation(
                 valid,
                 scaling,
                 mask=video.soft_mask(j),
-                epsilon=epsilon,
-                min_relative_depth=min_relative_depth,
+                epsilon=prediction.epsilon,
+                min_relative_depth=prediction.min_relative_depth,
             )
             values = {m: errors[m] for m in SFM_METRICS} | {"n_valid": errors["n_valid"]}
             table += rows(name, int(video.frame_index[j]), "sfm", scaling, values)
@@ -160,20 +164,30 @@ def truth_to_training_grid(raw_depth: np.ndarray, grid: Grid) -> np.ndarray:
     )
 
 
+@dataclass(frozen=True)
+class DenseTruthOptions(StageOptions):
+    """The evaluation against dense true depth (config section ``evaluation.dense_truth``, see
+    the schema): ``max_depth_mm`` caps both scaled prediction and truth, ``None`` leaves them."""
+
+    section: ClassVar[str] = "evaluation.dense_truth"
+
+    max_depth_mm: float | None = None
+
+
 def dense_truth_evaluation(
     name: str,
     depth: np.ndarray,
     video: SparseVideo,
     true_depth: np.ndarray,
-    max_depth_mm: float | None = None,
-    epsilon: float = 1e-8,
+    options: DenseTruthOptions,
+    prediction: PredictionOptions,
 ) -> pd.DataFrame:
     """Synthetic data only: prediction vs the true dense depth inside the field of view.
 
     ``true_depth: (N, H, W)`` mm on the training grid, for the registered frames. Scalings:
     ``depth_scaling`` (eq. 6 against the true depth at the frame's sparse points, so that the
     scale comes from the same positions SfM gives) and ``median`` (over the field of view, as
-    peers report).
+    peers report). The Depth Scaling uses ``prediction.epsilon`` and every sparse point.
     """
     table = []
     for j in range(len(video)):
@@ -191,8 +205,8 @@ def dense_truth_evaluation(
                 scaling,
                 mask=video.soft_mask(j) * (at_sparse_points > 0),
                 scale_reference=at_sparse_points,
-                max_depth=max_depth_mm,
-                epsilon=epsilon,
+                max_depth=options.max_depth_mm,
+                epsilon=prediction.epsilon,
             )
             table += rows(name, int(video.frame_index[j]), "dense_truth", scaling, errors)
     return pd.DataFrame(table, columns=FRAME_COLUMNS)
@@ -230,9 +244,8 @@ def ct_evaluation(
     grid: Grid,
     surface: Surface,
     landmarks: pd.DataFrame,
-    n_points: int,
-    seed: int,
-    options: ImlopOptions,
+    options: CtOptions,
+    imlop: ImlopOptions,
     truth: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[pd.DataFrame, dict[int, CtFrameResult]]:
     """Paper Fig. 4: register each landmark frame's prediction to the CT surface (IMLOP).
@@ -259,9 +272,9 @@ def ct_evaluation(
             pixels,
             picks[["x_mm", "y_mm", "z_mm"]].to_numpy(np.float64),
             valid=video.mask,
-            n_points=n_points,
-            seed=seed + int(frame),
-            options=options,
+            n_points=options.n_points,
+            seed=options.seed + int(frame),
+            options=imlop,
             truth=frame_truth,
         )
         values = {k: v for k, v in frame_summary(result).items() if v is not None}

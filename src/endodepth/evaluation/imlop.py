@@ -13,6 +13,7 @@ Conventions: source normals point toward the camera, surface face normals toward
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 import open3d as o3d
@@ -20,6 +21,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from endodepth.geometry import matrix_from_quaternion, rotation_angle_deg
+from endodepth.options import StageOptions
 
 __all__ = [
     "ImlopOptions",
@@ -62,8 +64,10 @@ class Similarity:
 
 
 @dataclass(frozen=True)
-class ImlopOptions:
-    """Options of :func:`register` (config section ``imlop``)."""
+class ImlopOptions(StageOptions):
+    """Options of :func:`register` (config section ``imlop``, see the schema)."""
+
+    section: ClassVar[str] = "imlop"
 
     theta_max_deg: float = 15.0
     """Largest rotation away from the initial rotation, degrees."""

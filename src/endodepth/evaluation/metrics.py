@@ -99,22 +99,22 @@ def depth_scaling_scale(
     sparse: np.ndarray,
     mask: np.ndarray,
     epsilon: float = 1e-8,
-    min_relative_depth: float = 0.0,
+    min_relative_depth: float | None = None,
 ) -> float:
     """Scale of the Depth Scaling layer (paper, eq. 6): ``sum(M Z^s / (Z' + eps)) / sum(M)``.
 
     ``pred: (H, W)`` prediction ``Z'``, ``sparse: (H, W)`` sparse SfM depth ``Z^s``,
     ``mask: (H, W)`` sparse (soft) mask ``M``, zero where there is no sparse depth.
-    ``min_relative_depth > 0`` keeps only sparse points deeper than that fraction of the mean
-    depth of the frame's sparse points (``sparse > 0``), as the authors' released code does
-    with 0.5 (the paper: 0).
+    ``min_relative_depth``, when not ``None``, keeps only sparse points deeper than that
+    fraction of the mean depth of the frame's sparse points (``sparse > 0``), as the authors'
+    released code does with 0.5 (the paper: ``None``, every point).
     """
     if not pred.shape == sparse.shape == mask.shape:
         raise ValueError(
             f"shapes differ: pred {pred.shape}, sparse {sparse.shape}, mask {mask.shape}"
         )
     weights = np.asarray(mask, dtype=np.float64)
-    if min_relative_depth > 0:
+    if min_relative_depth is not None:
         mean_depth = np.mean(sparse[sparse > 0]) if np.any(sparse > 0) else 0.0
         weights = weights * (sparse > min_relative_depth * mean_depth)
     total = np.sum(weights)
@@ -134,7 +134,7 @@ def scaled_depth_errors(
     scale_reference: np.ndarray | None = None,
     max_depth: float | None = None,
     epsilon: float = 1e-8,
-    min_relative_depth: float = 0.0,
+    min_relative_depth: float | None = None,
 ) -> dict[str, float]:
     """Metrics of one frame after scaling, plus ``scale`` and ``n_valid``.
 

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import open3d as o3d
@@ -20,11 +22,35 @@ import torch
 from endodepth.evaluation.metrics import depth_scaling_scale
 from endodepth.geometry import backproject
 from endodepth.learning.model import FCDenseNet, to_network_input
+from endodepth.options import StageOptions
 from endodepth.training_data.sparse_video import SparseVideo
 
-__all__ = ["load_predictions", "predict_depths", "predict_video", "write_point_cloud"]
+__all__ = [
+    "PredictionOptions",
+    "load_predictions",
+    "predict_depths",
+    "predict_video",
+    "write_point_cloud",
+]
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PredictionOptions(StageOptions):
+    """Prediction and the Depth Scaling (eq. 6) of predictions against sparse SfM depth (config
+    section ``evaluation.prediction``, see the schema).
+
+    ``min_relative_depth``: ``None`` (the paper) lets every sparse point set the scale; a
+    fraction (the authors' code: 0.5) keeps only points deeper than that fraction of the
+    frame's mean sparse depth.
+    """
+
+    section: ClassVar[str] = "evaluation.prediction"
+
+    batch_size: int = 8
+    epsilon: float = 1e-8
+    min_relative_depth: float | None = None
 
 
 @torch.inference_mode()
@@ -44,14 +70,17 @@ def predict_depths(
     return np.concatenate(depths) if depths else np.zeros((0,) + images.shape[1:3], np.float32)
 
 
-def sfm_scales(
-    depth: np.ndarray, video: SparseVideo, epsilon: float, min_relative_depth: float
-) -> np.ndarray:
-    """Depth Scaling factor (eq. 6) of each frame against its sparse depth and soft mask."""
+def sfm_scales(depth: np.ndarray, video: SparseVideo, options: PredictionOptions) -> np.ndarray:
+    """Depth Scaling factor (eq. 6) ``(N,)`` of each frame of ``depth: (N, H, W)`` against its
+    sparse depth and soft mask."""
     return np.array(
         [
             depth_scaling_scale(
-                depth[j], video.sparse_depth(j), video.soft_mask(j), epsilon, min_relative_depth
+                depth[j],
+                video.sparse_depth(j),
+                video.soft_mask(j),
+                options.epsilon,
+                options.min_relative_depth,
             )
             for j in range(len(video))
         ]
@@ -62,19 +91,17 @@ def predict_video(
     model: FCDenseNet,
     video: SparseVideo,
     output: str | Path,
-    batch_size: int = 8,
+    options: PredictionOptions,
     device: str = "cpu",
-    epsilon: float = 1e-8,
-    min_relative_depth: float = 0.0,
 ) -> None:
     """Predict every registered frame of ``video`` and write the predictions ``.npz``."""
-    depth = predict_depths(model, video.images, batch_size, device)
+    depth = predict_depths(model, video.images, options.batch_size, device)
     np.savez_compressed(
         output,
         depth=depth,
         frame=video.frame_index,
         frame_pos=np.arange(len(video)),
-        scale=sfm_scales(depth, video, epsilon, min_relative_depth),
+        scale=sfm_scales(depth, video, options),
     )
 
 

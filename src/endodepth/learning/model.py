@@ -16,18 +16,22 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["FCDenseNet", "ModelConfig", "load_model", "parameter_count", "to_network_input"]
+from endodepth.options import StageOptions
+
+__all__ = ["FCDenseNet", "ModelOptions", "load_model", "parameter_count", "to_network_input"]
 
 
 @dataclass(frozen=True)
-class ModelConfig:
-    """Architecture of :class:`FCDenseNet` (config section ``model:``)."""
+class ModelOptions(StageOptions):
+    """Architecture of :class:`FCDenseNet` (config section ``model``, see the schema)."""
+
+    section: ClassVar[str] = "model"
 
     first_channels: int = 48
     growth: int = 12
@@ -44,15 +48,6 @@ class ModelConfig:
             )
         if self.output not in ("linear", "abs"):
             raise ValueError(f"model: output must be 'linear' or 'abs', got {self.output!r}")
-
-    @classmethod
-    def from_dict(cls, values: dict) -> ModelConfig:
-        """Build from a config section; lists become tuples."""
-        values = dict(values)
-        for key in ("down_layers", "up_layers"):
-            if key in values:
-                values[key] = tuple(int(n) for n in values[key])
-        return cls(**values)
 
     def to_dict(self) -> dict:
         """Plain dict (lists, str, int) that ``torch.load(weights_only=True)`` accepts."""
@@ -124,14 +119,14 @@ class FCDenseNet(nn.Module):
     multiples of ``2 ** len(config.down_layers)``.
 
     Example:
-        >>> net = FCDenseNet(ModelConfig(down_layers=(2, 2), up_layers=(2, 2), bottleneck_layers=2))
+        >>> net = FCDenseNet(ModelOptions(down_layers=(2, 2), up_layers=(2, 2), bottleneck_layers=2))
         >>> net(torch.zeros(1, 3, 32, 48)).shape
         torch.Size([1, 1, 32, 48])
     """
 
-    def __init__(self, config: ModelConfig | None = None) -> None:
+    def __init__(self, config: ModelOptions | None = None) -> None:
         super().__init__()
-        self.config = config = config or ModelConfig()
+        self.config = config = config or ModelOptions()
         self.first_conv = nn.Conv2d(3, config.first_channels, kernel_size=3, padding=1)
         channels = config.first_channels
         skip_channels = []
@@ -200,6 +195,6 @@ def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> FC
     checkpoint = torch.load(path, map_location=map_location, weights_only=True)
     if "state_dict" not in checkpoint or "model" not in checkpoint:
         raise ValueError(f"{path} is not a model checkpoint (needs 'state_dict' and 'model')")
-    model = FCDenseNet(ModelConfig.from_dict(checkpoint["model"]))
+    model = FCDenseNet(ModelOptions.from_config(checkpoint["model"]))
     model.load_state_dict(checkpoint["state_dict"])
     return model.eval()

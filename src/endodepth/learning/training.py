@@ -18,8 +18,9 @@ import math
 import shutil
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -33,8 +34,9 @@ from endodepth.learning.losses import (
     SparseFlowLoss,
     overall_loss,
 )
-from endodepth.learning.model import FCDenseNet, ModelConfig, parameter_count
+from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
+from endodepth.options import StageOptions
 from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video
 
 __all__ = [
@@ -56,8 +58,11 @@ RESUMABLE_CHANGES = {"epochs", "num_workers", "log_every_s"}
 
 
 @dataclass(frozen=True)
-class TrainingOptions:
-    """All training options, with the paper's values where it gives them."""
+class TrainingOptions(StageOptions):
+    """All training options (config section ``training``), with the paper's values where it
+    gives them."""
+
+    section: ClassVar[str] = "training"
 
     seed: int = 0
     device: str = "auto"
@@ -85,17 +90,6 @@ class TrainingOptions:
     autocast: str = "auto"
     num_workers: int = 1
     log_every_s: float = 30.0
-
-    @classmethod
-    def from_dict(cls, values: dict) -> TrainingOptions:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"training: unknown option(s) {unknown}; known: {sorted(known)}")
-        values = dict(values)
-        if "frame_interval" in values:
-            values["frame_interval"] = tuple(int(n) for n in values["frame_interval"])
-        return cls(**values)
 
     def to_dict(self) -> dict:
         values = asdict(self)
@@ -297,7 +291,7 @@ def _load_videos(folders: Sequence[str | Path]) -> list[SparseVideo]:
     return [load_sparse_video(folder) for folder in folders]
 
 
-def _compatible(saved: dict, options: TrainingOptions, model_config: ModelConfig) -> bool:
+def _compatible(saved: dict, options: TrainingOptions, model_config: ModelOptions) -> bool:
     current = {k: v for k, v in options.to_dict().items() if k not in RESUMABLE_CHANGES}
     previous = {k: v for k, v in saved["options"].items() if k not in RESUMABLE_CHANGES}
     return previous == current and saved["model"] == model_config.to_dict()
@@ -360,7 +354,7 @@ def _write_curves(history: pd.DataFrame, outputs: TrainingOutputs) -> None:
 
 def train(
     options: TrainingOptions,
-    model_config: ModelConfig,
+    model_config: ModelOptions,
     training_folders: Sequence[str | Path],
     validation_folders: Sequence[str | Path],
     outputs: TrainingOutputs,

@@ -12,13 +12,15 @@ import logging
 import os
 import time
 import zlib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import cv2
 import numpy as np
 
 from endodepth.atomic import atomic_path
+from endodepth.options import StageOptions
 from endodepth.synthetic.anatomy import make_anatomy, write_ply
 from endodepth.synthetic.checkerboard import Board, calibration_video
 from endodepth.synthetic.contact_sheet import contact_sheet
@@ -31,7 +33,7 @@ from endodepth.synthetic.trajectory import make_trajectory
 from endodepth.synthetic.truth import write_camera, write_depth, write_poses
 from endodepth.video import write_video
 
-__all__ = ["OUTPUTS", "SyntheticConfig", "subject_generators", "synthesize_subject"]
+__all__ = ["OUTPUTS", "SyntheticOptions", "subject_generators", "synthesize_subject"]
 
 log = logging.getLogger(__name__)
 
@@ -50,8 +52,10 @@ _PARTS = (
 
 
 @dataclass(frozen=True)
-class SyntheticConfig:
-    """The ``synthetic`` config section (defaults and meaning in config.schema.yaml)."""
+class SyntheticOptions(StageOptions):
+    """Options of :func:`synthesize_subject` (config section ``synthetic``, meaning in the schema)."""
+
+    section: ClassVar[str] = "synthetic"
 
     seed: int = 20190101
     frames: int = 100
@@ -65,17 +69,6 @@ class SyntheticConfig:
     landmark_pixel_noise_px: float = 1.5
     landmark_surface_noise_mm: float = 0.5
     landmark_max_depth_ratio: float = 2.5
-
-    @classmethod
-    def from_mapping(cls, section: dict) -> SyntheticConfig:
-        """Build from a config mapping; unknown keys are an error naming them."""
-        known = {f.name for f in fields(cls)}
-        unknown = set(section) - known
-        if unknown:
-            raise ValueError(
-                f"unknown keys in config 'synthetic': {sorted(unknown)}; known: {sorted(known)}"
-            )
-        return cls(**section)
 
 
 def subject_generators(seed: int, subject: str) -> dict[str, np.random.Generator]:
@@ -100,7 +93,7 @@ class _Progress:
 
 
 def synthesize_subject(
-    subject: str, config: SyntheticConfig, board: Board, folder: str | os.PathLike
+    subject: str, options: SyntheticOptions, board: Board, folder: str | os.PathLike
 ) -> dict[str, float]:
     """Write all files of ``subject`` into ``folder`` (see :data:`OUTPUTS` and ``truth/``).
 
@@ -108,7 +101,7 @@ def synthesize_subject(
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    rng = subject_generators(config.seed, subject)
+    rng = subject_generators(options.seed, subject)
     seconds: dict[str, float] = {}
     clock = time.perf_counter()
 
@@ -127,9 +120,9 @@ def synthesize_subject(
     lap("anatomy")
     texture = make_texture(rng["texture"], anatomy.length)
     lap("texture")
-    camera = make_endoscope(rng["endoscope"], config.width, config.height)
+    camera = make_endoscope(rng["endoscope"], options.width, options.height)
     cam_from_world = make_trajectory(
-        rng["trajectory"], anatomy, config.frames, mean_step_mm=config.mean_step_mm
+        rng["trajectory"], anatomy, options.frames, mean_step_mm=options.mean_step_mm
     )
     slopes = make_slopes(rng["relief"], anatomy.length)
     renderer = Renderer(anatomy, texture, camera, Light(), slopes)
@@ -137,7 +130,7 @@ def synthesize_subject(
 
     sensor = Sensor(camera)
     frames, depth = [], []
-    progress = _Progress(f"{subject}: rendered video frames", config.frames)
+    progress = _Progress(f"{subject}: rendered video frames", options.frames)
     for index, pose in enumerate(cam_from_world):
         view = renderer.render(pose)
         frames.append(sensor.capture(view.radiance, rng["video_noise"]))
@@ -146,18 +139,18 @@ def synthesize_subject(
     frames, depth = np.stack(frames), np.stack(depth)
     lap("render video")
     with atomic_path(folder / "video.mp4") as path:
-        write_video(path, frames, config.fps)
+        write_video(path, frames, options.fps)
     lap("encode video")
 
     cam_from_board, calibration = calibration_video(
         camera,
         board,
-        config.calibration_frames,
+        options.calibration_frames,
         rng["calibration_poses"],
         rng["calibration_noise"],
     )
     with atomic_path(folder / "calibration.mp4") as path:
-        write_video(path, calibration, config.fps)
+        write_video(path, calibration, options.fps)
     lap("calibration video")
 
     landmarks = pick_landmarks(
@@ -166,11 +159,11 @@ def synthesize_subject(
         camera,
         cam_from_world,
         depth,
-        evaluation_frames(config.frames, config.landmark_frames),
-        config.landmarks_per_frame,
-        config.landmark_pixel_noise_px,
-        config.landmark_surface_noise_mm,
-        config.landmark_max_depth_ratio,
+        evaluation_frames(options.frames, options.landmark_frames),
+        options.landmarks_per_frame,
+        options.landmark_pixel_noise_px,
+        options.landmark_surface_noise_mm,
+        options.landmark_max_depth_ratio,
     )
     with atomic_path(folder / "landmarks.csv") as path:
         landmarks.to_csv(path, index=False, float_format="%.4f")
@@ -192,7 +185,7 @@ def synthesize_subject(
 
     sheet = contact_sheet(
         f"{subject}: fx {camera.fx:.1f} px, k1 {camera.distortion[0]:.3f}, "
-        f"{anatomy.length:.0f} mm cavity, {config.frames} frames",
+        f"{anatomy.length:.0f} mm cavity, {options.frames} frames",
         camera,
         frames,
         depth,

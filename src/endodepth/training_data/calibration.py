@@ -9,20 +9,25 @@ top-left pixel at (0, 0)).
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import cv2
 import numpy as np
 
 from endodepth.camera import lens_description
+from endodepth.options import StageOptions
 
 __all__ = [
+    "BoardOptions",
     "Calibration",
     "CalibrationError",
+    "CalibrationOptions",
     "board_points",
     "calibrate_camera",
     "find_board",
@@ -37,6 +42,31 @@ SUBPIXEL_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-
 
 class CalibrationError(RuntimeError):
     """The calibration video cannot calibrate the camera (too few boards found)."""
+
+
+@dataclass(frozen=True)
+class BoardOptions(StageOptions):
+    """The checkerboard (config section ``calibration.board``)."""
+
+    section: ClassVar[str] = "calibration.board"
+
+    inner_corners: tuple[int, int] = (9, 6)
+    square_mm: float = 2.0
+
+
+@dataclass(frozen=True)
+class CalibrationOptions(StageOptions):
+    """Options of :func:`calibrate_camera` (config section ``calibration``, see the schema)."""
+
+    section: ClassVar[str] = "calibration"
+
+    board: BoardOptions = BoardOptions()
+    detector: str = "classic"
+    frame_step: int = 1
+    min_views: int = 8
+    max_views: int = 40
+    fix_k3: bool = True
+    fix_tangential: bool = False
 
 
 @dataclass(frozen=True)
@@ -139,28 +169,24 @@ def _spread_views(count: int, max_views: int) -> np.ndarray:
 
 def calibrate_camera(
     frames: Iterable[np.ndarray],
-    inner_corners: tuple[int, int],
-    square_mm: float,
-    min_views: int = 8,
-    max_views: int = 40,
-    fix_k3: bool = True,
-    fix_tangential: bool = False,
-    detector: str = "classic",
+    options: CalibrationOptions,
     source: str = "calibration video",
 ) -> Calibration:
     """Calibrate a camera from checkerboard frames ``(H, W[, 3])`` uint8 (RGB or gray).
 
-    Boards are searched in every frame with :func:`find_board` (``detector``); at most ``max_views`` of the found ones, evenly spread
-    over the video, enter ``cv2.calibrateCamera``. Raises :class:`CalibrationError` naming
-    ``source`` when fewer than ``min_views`` boards are found.
+    Boards are searched in every ``frame_step``-th frame with :func:`find_board`
+    (``detector``); at most ``max_views`` of the found ones, evenly spread over the video, enter
+    ``cv2.calibrateCamera``. Raises :class:`CalibrationError` naming ``source`` when fewer than
+    ``min_views`` boards are found.
     """
+    inner_corners, min_views = options.board.inner_corners, options.min_views
     all_corners: list[np.ndarray] = []
     frames_read = 0
     size: tuple[int, int] | None = None
-    for image in frames:
+    for image in itertools.islice(frames, 0, None, options.frame_step):
         frames_read += 1
         size = (image.shape[1], image.shape[0])
-        corners = find_board(image, inner_corners, detector)
+        corners = find_board(image, inner_corners, options.detector)
         if corners is not None:
             all_corners.append(corners)
         if frames_read % 50 == 0:
@@ -173,11 +199,11 @@ def calibrate_camera(
             f"{len(all_corners)} of {frames_read} frames, at least {min_views} are needed; "
             "check calibration.board.inner_corners or film the board from more viewpoints"
         )
-    chosen = [all_corners[i] for i in _spread_views(len(all_corners), max_views)]
-    flags = (cv2.CALIB_FIX_K3 if fix_k3 else 0) | (
-        cv2.CALIB_ZERO_TANGENT_DIST if fix_tangential else 0
+    chosen = [all_corners[i] for i in _spread_views(len(all_corners), options.max_views)]
+    flags = (cv2.CALIB_FIX_K3 if options.fix_k3 else 0) | (
+        cv2.CALIB_ZERO_TANGENT_DIST if options.fix_tangential else 0
     )
-    object_points = [board_points(inner_corners, square_mm)] * len(chosen)
+    object_points = [board_points(inner_corners, options.board.square_mm)] * len(chosen)
     rms, K, distortion, _, _ = cv2.calibrateCamera(
         object_points, [c.reshape(-1, 1, 2).copy() for c in chosen], size, None, None, flags=flags
     )

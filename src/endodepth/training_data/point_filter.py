@@ -12,7 +12,8 @@ Three filters, each giving a per-point inlier flag, combined by logical AND:
   marks the others as flagged; a point is an outlier when flagged in at least half of the
   frames that see it.
 - ``triangulation_angle`` (default, not in the paper): a point is an outlier when the largest
-  angle between the viewing rays of the frames that observe it is below ``min_angle_deg``. The
+  angle between the viewing rays of the frames that observe it is below
+  ``min_triangulation_angle_deg``. The
   depth of a point seen under a small angle is poorly constrained (relative depth error about the
   keypoint noise in radians over the angle), and with forward camera motion these points carry
   most of the error of the sparse flow to distant frames (docs/training-data.md).
@@ -23,6 +24,8 @@ Points are never dropped here: the table keeps every point with its flags.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import ClassVar
 
 import cv2
 import numpy as np
@@ -30,10 +33,12 @@ import open3d as o3d
 import pandas as pd
 
 from endodepth.geometry import invert, transform
+from endodepth.options import StageOptions
 from endodepth.training_data.sfm import SfmModel
 
 __all__ = [
     "FILTERS",
+    "PointFilterOptions",
     "filter_points",
     "mode_window",
     "photometric_inliers",
@@ -44,9 +49,20 @@ __all__ = [
 FILTERS = ("statistical", "photometric", "triangulation_angle")
 
 
-def statistical_inliers(
-    xyz: np.ndarray, neighbours: int = 20, std_ratio: float = 2.0
-) -> np.ndarray:
+@dataclass(frozen=True)
+class PointFilterOptions(StageOptions):
+    """Options of :func:`filter_points` (config section ``filter_points``, see the schema)."""
+
+    section: ClassVar[str] = "filter_points"
+
+    methods: tuple[str, ...] = ("statistical", "triangulation_angle")
+    neighbours: int = 20
+    std_ratio: float = 2.0
+    keep_fraction: float = 0.99
+    min_triangulation_angle_deg: float = 5.0
+
+
+def statistical_inliers(xyz: np.ndarray, neighbours: int, std_ratio: float) -> np.ndarray:
     """Inlier flags ``(N,)`` bool of ``xyz: (N, 3)`` by Open3D's statistical outlier removal."""
     if len(xyz) <= neighbours:
         return np.ones(len(xyz), dtype=bool)
@@ -57,7 +73,7 @@ def statistical_inliers(
     return inliers
 
 
-def mode_window(values: np.ndarray, keep_fraction: float = 0.99, bins: int = 100) -> np.ndarray:
+def mode_window(values: np.ndarray, keep_fraction: float, bins: int = 100) -> np.ndarray:
     """Flags ``(N,)`` bool of ``values: (N,)`` inside the histogram window grown around the mode.
 
     Starting at the fullest bin, the window takes the fuller of its two neighbouring bins until it
@@ -88,7 +104,7 @@ def _row_of_point(model: SfmModel) -> pd.Series:
 def photometric_inliers(
     model: SfmModel,
     read_image: Callable[[str], np.ndarray],
-    keep_fraction: float = 0.99,
+    keep_fraction: float,
     bins: int = 100,
 ) -> np.ndarray:
     """Inlier flags ``(P,)`` bool of ``model.points`` by the inverse-square photometric test.
@@ -132,19 +148,17 @@ def triangulation_angles(model: SfmModel) -> np.ndarray:
 
 def filter_points(
     model: SfmModel,
-    methods: list[str],
+    options: PointFilterOptions,
     read_image: Callable[[str], np.ndarray] | None = None,
-    neighbours: int = 20,
-    std_ratio: float = 2.0,
-    keep_fraction: float = 0.99,
-    min_angle_deg: float = 5.0,
 ) -> pd.DataFrame:
     """The points table of ``model`` with one inlier flag per filter and their AND ``inlier``.
 
     Columns: ``point, x, y, z, track_length, error_px, triangulation_angle_deg,
     inlier_statistical, inlier_photometric, inlier_triangulation_angle, inlier``; a filter not
-    in ``methods`` flags every point as an inlier.
+    in ``options.methods`` flags every point as an inlier. ``read_image`` (undistorted frame of
+    an image name) is needed by the photometric filter only.
     """
+    methods = options.methods
     unknown = sorted(set(methods) - set(FILTERS))
     if unknown:
         raise ValueError(f"unknown point filters {unknown}; use some of {list(FILTERS)}")
@@ -153,16 +167,18 @@ def filter_points(
     points["triangulation_angle_deg"] = triangulation_angles(model)
     every = np.ones(len(points), dtype=bool)
     points["inlier_statistical"] = (
-        statistical_inliers(xyz, neighbours, std_ratio) if "statistical" in methods else every
+        statistical_inliers(xyz, options.neighbours, options.std_ratio)
+        if "statistical" in methods
+        else every
     )
     if "photometric" in methods:
         if read_image is None:
             raise ValueError("the photometric filter needs the undistorted frames (read_image)")
-        points["inlier_photometric"] = photometric_inliers(model, read_image, keep_fraction)
+        points["inlier_photometric"] = photometric_inliers(model, read_image, options.keep_fraction)
     else:
         points["inlier_photometric"] = every
     points["inlier_triangulation_angle"] = (
-        points["triangulation_angle_deg"].to_numpy() >= min_angle_deg
+        points["triangulation_angle_deg"].to_numpy() >= options.min_triangulation_angle_deg
         if "triangulation_angle" in methods
         else every
     )

@@ -20,6 +20,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pandas as pd
@@ -27,6 +28,7 @@ import pycolmap
 from PIL import Image
 
 from endodepth.geometry import make_pose
+from endodepth.options import StageOptions
 
 __all__ = [
     "COLMAP_PIXEL_OFFSET",
@@ -52,8 +54,10 @@ class SfmError(RuntimeError):
 
 
 @dataclass(frozen=True)
-class SfmOptions:
-    """Settings of :func:`reconstruct` (config section ``sfm``, see the schema)."""
+class SfmOptions(StageOptions):
+    """Options of :func:`reconstruct` (config section ``sfm``, see the schema)."""
+
+    section: ClassVar[str] = "sfm"
 
     peak_threshold: float = 0.004
     max_num_features: int = 4096

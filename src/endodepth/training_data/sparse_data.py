@@ -13,16 +13,19 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 import cv2
 import numpy as np
 import pandas as pd
 
 from endodepth.geometry import project
+from endodepth.options import StageOptions
 from endodepth.training_data.sparse_video import SparseVideo
 
 __all__ = [
     "CropBox",
+    "SparseDataOptions",
     "build_sparse_video",
     "crop_box",
     "crop_intrinsics",
@@ -32,6 +35,18 @@ __all__ = [
     "soft_mask_weights",
     "sparse_statistics",
 ]
+
+
+@dataclass(frozen=True)
+class SparseDataOptions(StageOptions):
+    """Options of :func:`build_sparse_video` (config section ``sparse_data``, see the schema)."""
+
+    section: ClassVar[str] = "sparse_data"
+
+    height: int = 96
+    width: int = 128
+    soft_mask: str = "soft"
+    count: str = "track"
 
 
 @dataclass(frozen=True)
@@ -148,12 +163,10 @@ def build_sparse_video(
     cam_from_world: np.ndarray,
     points: pd.DataFrame,
     visibility: pd.DataFrame,
-    height: int,
-    width: int,
-    soft_mask: str = "soft",
-    count: str = "track",
+    options: SparseDataOptions,
 ) -> SparseVideo:
-    """The :class:`SparseVideo` of one video at training resolution ``height x width``.
+    """The :class:`SparseVideo` of one video at the training resolution ``options.height x
+    options.width``.
 
     Args:
         read_image: undistorted frame ``(H0, W0, 3)`` uint8 RGB of a registered frame position.
@@ -163,10 +176,11 @@ def build_sparse_video(
         cam_from_world: ``(N, 4, 4)`` world-to-camera poses.
         points: inlier points ``point, x, y, z, track_length``.
         visibility: smoothed visibility ``frame_pos, point`` (points not in ``points`` ignored).
-        soft_mask: ``"soft"`` (eq. 5) or ``"binary"`` (weight 1, the authors' final code).
-        count: ``n`` of eq. 5: ``"track"`` (frames SfM triangulated the point from) or
-            ``"smoothed"`` (frames it is visible in after smoothing).
+        options: ``soft_mask``, ``"soft"`` (eq. 5) or ``"binary"`` (weight 1, the authors'
+            final code); ``count``, ``n`` of eq. 5: ``"track"`` (frames SfM triangulated the
+            point from) or ``"smoothed"`` (frames it is visible in after smoothing).
     """
+    height, width = options.height, options.width
     if height % 32 or width % 32:
         raise ValueError(f"training resolution {height}x{width} must be a multiple of 32")
     box = crop_box(fov_mask, height, width)
@@ -181,19 +195,21 @@ def build_sparse_video(
     xyz = points[["x", "y", "z"]].to_numpy(np.float64)
     observations = project_visible_points(xyz, visible, cam_from_world, K_train, mask)
     table = points[["point", "x", "y", "z", "track_length"]].reset_index(drop=True)
-    if soft_mask == "binary":
+    if options.soft_mask == "binary":
         table["weight"] = 1.0
-    elif soft_mask == "soft":
-        if count == "track":
+    elif options.soft_mask == "soft":
+        if options.count == "track":
             counts = table["track_length"].to_numpy()
-        elif count == "smoothed":
+        elif options.count == "smoothed":
             per_point = visible.groupby("point").size()
             counts = per_point.reindex(table["point"], fill_value=0).to_numpy()
         else:
-            raise ValueError(f"unknown soft-mask count {count!r}; use 'track' or 'smoothed'")
+            raise ValueError(
+                f"unknown soft-mask count {options.count!r}; use 'track' or 'smoothed'"
+            )
         table["weight"] = soft_mask_weights(counts)
     else:
-        raise ValueError(f"unknown soft mask {soft_mask!r}; use 'soft' or 'binary'")
+        raise ValueError(f"unknown soft mask {options.soft_mask!r}; use 'soft' or 'binary'")
     return SparseVideo(
         images=images,
         mask=mask,

@@ -19,15 +19,18 @@ import shutil
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import cv2
 import numpy as np
 
+from endodepth.options import StageOptions
 from endodepth.training_data.calibration import Calibration
 
 __all__ = [
     "FRAME_NAME_DIGITS",
     "UndistortedFolder",
+    "UndistortionOptions",
     "frame_from_name",
     "frame_name",
     "raw_fov_mask",
@@ -41,6 +44,18 @@ __all__ = [
 FRAME_NAME_DIGITS = 6
 
 
+@dataclass(frozen=True)
+class UndistortionOptions(StageOptions):
+    """Options of the ``undistort`` stage (config section ``undistort``, see the schema): every
+    ``frame_step``-th frame, :func:`raw_fov_mask` and :func:`write_undistorted`."""
+
+    section: ClassVar[str] = "undistort"
+
+    frame_step: int = 1
+    mask_threshold: int = 12
+    mask_erosion_px: int = 3
+
+
 def frame_name(frame: int) -> str:
     """File name of video frame ``frame``, e.g. ``000042.png``."""
     return f"{frame:0{FRAME_NAME_DIGITS}d}.png"
@@ -51,10 +66,10 @@ def frame_from_name(name: str) -> int:
     return int(Path(name).stem)
 
 
-def raw_fov_mask(frames: Iterable[np.ndarray], threshold: int = 12) -> np.ndarray:
+def raw_fov_mask(frames: Iterable[np.ndarray], mask_threshold: int) -> np.ndarray:
     """Field of view ``(H, W)`` bool of raw frames ``(H, W, 3)`` uint8 RGB.
 
-    A pixel is inside when its brightest value over all frames exceeds ``threshold``; the
+    A pixel is inside when its brightest value over all frames exceeds ``mask_threshold``; the
     largest connected region is kept and its holes are filled (dark tissue inside the view).
     """
     brightest: np.ndarray | None = None
@@ -63,10 +78,10 @@ def raw_fov_mask(frames: Iterable[np.ndarray], threshold: int = 12) -> np.ndarra
         brightest = gray if brightest is None else np.maximum(brightest, gray)
     if brightest is None:
         raise ValueError("no frames to find the field of view from")
-    bright = (brightest > threshold).astype(np.uint8)
+    bright = (brightest > mask_threshold).astype(np.uint8)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(bright, connectivity=8)
     if count < 2:
-        raise ValueError(f"every pixel is darker than {threshold} in every frame")
+        raise ValueError(f"every pixel is darker than {mask_threshold} in every frame")
     largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     region = (labels == largest).astype(np.uint8)
     outside = region.copy()
@@ -175,7 +190,7 @@ def write_undistorted(
     frames: Iterable[tuple[int, np.ndarray]],
     calibration: Calibration,
     raw_mask: np.ndarray,
-    erosion_px: int,
+    mask_erosion_px: int,
 ) -> int:
     """Undistort ``(frame index, (H, W, 3) uint8 RGB)`` pairs into ``folder``; returns the count.
 
@@ -200,7 +215,7 @@ def write_undistorted(
         image = cv2.cvtColor(undistort_frame(frame, maps), cv2.COLOR_RGB2BGR)
         cv2.imwrite(str(out.images / frame_name(index)), image)
         count += 1
-    mask = undistorted_fov_mask(raw_mask, maps, erosion_px)
+    mask = undistorted_fov_mask(raw_mask, maps, mask_erosion_px)
     cv2.imwrite(str(out.mask_path), mask.astype(np.uint8) * 255)
     camera = {"width": calibration.width, "height": calibration.height}
     camera |= {k: float(v) for k, v in zip(["fx", "fy"], np.diag(calibration.K)[:2], strict=True)}

@@ -9,20 +9,34 @@ list of registered frames, not by their index in the video.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import ClassVar
+
 import numpy as np
 import pandas as pd
 
-__all__ = ["smooth_visibility"]
+from endodepth.options import StageOptions
+
+__all__ = ["VisibilityOptions", "smooth_visibility"]
+
+
+@dataclass(frozen=True)
+class VisibilityOptions(StageOptions):
+    """Options of :func:`smooth_visibility` (config section ``visibility``, see the schema)."""
+
+    section: ClassVar[str] = "visibility"
+
+    range: int = 30
 
 
 def smooth_visibility(
-    observations: pd.DataFrame, frames: int, visibility_range: int
+    observations: pd.DataFrame, frames: int, options: VisibilityOptions
 ) -> pd.DataFrame:
     """Smoothed visibility of the observed ``(frame_pos, point)`` pairs in ``observations``.
 
     ``frames`` is the number of registered frames. Returns the table ``frame_pos, point,
     observed`` sorted by frame then point, one row per visible pair; ``observed`` is true where
-    SfM itself saw the point. ``visibility_range = 0`` keeps SfM's visibility.
+    SfM itself saw the point. ``options.range = 0`` keeps SfM's visibility.
     """
     frame_pos = observations["frame_pos"].to_numpy(np.int64)
     point = observations["point"].to_numpy(np.int64)
@@ -35,8 +49,8 @@ def smooth_visibility(
     # seen in j -> visible in j - range .. j + range - 1, i.e. i visible if seen in
     # i - range + 1 .. i + range
     frame = np.arange(frames)
-    high = np.minimum(frame + visibility_range, frames - 1) if visibility_range else frame
-    low = np.maximum(frame - visibility_range + 1, 0) if visibility_range else frame
+    high = np.minimum(frame + options.range, frames - 1) if options.range else frame
+    low = np.maximum(frame - options.range + 1, 0) if options.range else frame
     visible = cumulative[high + 1] - cumulative[low] > 0
     smoothed_frame, smoothed_row = np.nonzero(visible)
     return pd.DataFrame(
