@@ -24,7 +24,7 @@ import yaml
 from fold import Fold, first_fold
 
 from endodepth.learning.device import resolve_autocast, resolve_device
-from endodepth.learning.model import FCDenseNet, ModelConfig, parameter_count
+from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
 from endodepth.learning.training import (
     SiameseLoss,
@@ -58,8 +58,8 @@ def fold_videos(config: dict) -> tuple[list[SparseVideo], str]:
 
 def benchmark(config_path: Path, steps: int, warmup: int) -> dict:
     config = yaml.safe_load(config_path.read_text())
-    options = TrainingOptions.from_dict(config["training"])
-    model_config = ModelConfig.from_dict(config["model"])
+    options = TrainingOptions.from_config(config["training"])
+    model_config = ModelOptions.from_config(config["model"])
     videos, source = fold_videos(config)
     dataset = PairDataset(
         videos, options.frame_interval, options.min_points, options.seed, options.augment

@@ -8,6 +8,7 @@ from kornia.geometry.camera.perspective import project_points as kornia_project
 
 from endodepth.geometry import make_pose, transform
 from endodepth.training_data.sparse_data import (
+    SparseDataOptions,
     build_sparse_video,
     crop_box,
     crop_intrinsics,
@@ -102,10 +103,8 @@ def test_sparse_video_maps_and_parquet_round_trip(tmp_path, soft_mask):
         cam_from_world=poses,
         points=points,
         visibility=visibility,
-        height=96,
-        width=128,
+        options=SparseDataOptions(height=96, width=128, soft_mask=soft_mask),
         divisor=32,
-        soft_mask=soft_mask,
     )
     assert video.images.shape == (6, 96, 128, 3)
     weights = video.points["weight"].to_numpy()
@@ -144,8 +143,7 @@ def test_statistics_count_points_and_valid_pixels():
         poses,
         points,
         visibility,
-        64,
-        96,
+        SparseDataOptions(height=64, width=96),
         32,
     )
     stats = sparse_statistics(video, sfm_points=400)
@@ -167,7 +165,6 @@ def test_training_resolution_must_be_a_multiple_of_32():
             poses,
             points,
             visibility,
-            100,
-            128,
+            SparseDataOptions(height=100, width=128),
             32,
         )
