@@ -14,27 +14,22 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import open3d as o3d  # noqa: E402
 import torch  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-from cavity_scene import (  # noqa: E402
+from endodepth.evaluation.ct import oriented_cloud, sample_uniform  # noqa: E402
+from endodepth.evaluation.imlop import ImlopOptions, Similarity, Surface, register  # noqa: E402
+from endodepth.geometry import invert, rotation_angle_deg  # noqa: E402
+from endodepth.synthetic.cavity_scene import (  # noqa: E402
     K,
     camera_from_world,
     cavity_mesh,
     random_similarity_offset,
     render_depth,
 )
-
-from endodepth.evaluation.ct import oriented_cloud, sample_uniform  # noqa: E402
-from endodepth.evaluation.imlop import ImlopOptions, Similarity, Surface, register  # noqa: E402
-from endodepth.geometry import invert, rotation_angle_deg  # noqa: E402
 
 RUNS = 7
 TRIALS = 5

@@ -29,7 +29,6 @@ import argparse
 import json
 from pathlib import Path
 
-import cv2  # noqa: F401  (cv2 before pycolmap)
 import numpy as np
 import pandas as pd
 from scipy.ndimage import map_coordinates

@@ -8,7 +8,7 @@ the network, layers, losses and optimizer exactly as training does, runs ``--war
 then times ``--steps`` steps of the training loop (fetch batch, forward both frames, losses,
 backward, clipping, SGD step). Data: the fold's sparse folders (``results/videos/{video}/sparse``)
 when they exist at the config's resolution, otherwise generated videos of that resolution
-(tests/surface_scene.py). Prints one TSV row per config.
+(``endodepth.synthetic.surface_scene``). Prints one TSV row per config.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 import pandas as pd
 import torch
 import yaml
-from fold import Fold, first_fold
+from fold import first_fold, sparse_folders
 
 from endodepth.learning.model import FCDenseNet, ModelConfig, parameter_count
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
@@ -33,6 +33,7 @@ from endodepth.learning.training import (
     resolve_device,
     training_step,
 )
+from endodepth.synthetic.surface_scene import make_video, surface_mesh
 from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,14 +42,11 @@ ROOT = Path(__file__).resolve().parents[1]
 def fold_videos(config: dict) -> tuple[list[SparseVideo], str]:
     """The first fold's training videos at the config's resolution, and where they came from."""
     height, width = config["sparse_data"]["height"], config["sparse_data"]["width"]
-    folders = Fold.sparse_folders(first_fold(config).training)
+    folders = sparse_folders(first_fold(config).training)
     if all(f.is_dir() for f in folders):
         videos = [load_sparse_video(f) for f in folders]
         if all((v.height, v.width) == (height, width) for v in videos):
             return videos, "results/videos/*/sparse"
-    sys.path.insert(0, str(ROOT / "tests"))
-    from surface_scene import make_video, surface_mesh
-
     scene = surface_mesh()
     videos = [
         make_video(100, height, width, n_points=4000, seed=i, scene=scene)[0]

@@ -18,11 +18,10 @@ import argparse
 import logging
 from pathlib import Path
 
-import cv2  # noqa: F401  (before anything that may load pycolmap)
 import pandas as pd
 import torch
 import yaml
-from fold import ROOT, Fold, first_fold
+from fold import ROOT, first_fold, sparse_folders, video_sheet
 
 from endodepth.evaluation.fold import dense_truth_evaluation, load_grid, load_truth_on_grid
 from endodepth.evaluation.prediction import load_predictions, predict_video
@@ -66,13 +65,14 @@ def main() -> None:
     train(
         TrainingOptions.from_dict(settings),
         ModelConfig.from_dict(config["model"]),
-        Fold.sparse_folders(fold.training),
-        Fold.sparse_folders(fold.validation),
+        sparse_folders(fold.training),
+        sparse_folders(fold.validation),
         outputs,
     )
     curves = pd.read_csv(outputs.curves_csv)
     print("val_loss by epoch:", " ".join(f"{value:.3f}" for value in curves["val_loss"]))
-    print(dense_truth_scores(outputs.model, fold.test, arguments.out).round(4).to_string())
+    test_row = video_sheet(config).loc[fold.test[0]]
+    print(dense_truth_scores(outputs.model, test_row, arguments.out).round(4).to_string())
 
 
 if __name__ == "__main__":

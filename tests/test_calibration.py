@@ -1,5 +1,6 @@
 """Checkerboard calibration: rendered boards with a known lens, and real capsule-endoscope photos."""
 
+import os
 from pathlib import Path
 
 import cv2
@@ -18,7 +19,9 @@ from endodepth.training_data.calibration import (
     save_calibration,
 )
 
-MIROCAM = Path("/work/shared/data/endoslam_capsule_calib/MiroCam")
+# Shared data beside the repository (../shared), or where ENDODEPTH_SHARED points.
+SHARED = Path(os.environ.get("ENDODEPTH_SHARED", Path(__file__).resolve().parents[2] / "shared"))
+MIROCAM = SHARED / "data" / "endoslam_capsule_calib" / "MiroCam"
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +51,10 @@ def test_undistortion_matches_the_true_lens(rendered_calibration):
     assert np.percentile(error_px, 95) < 2.5
 
 
-@pytest.mark.skipif(not MIROCAM.is_dir(), reason="real calibration photos not available")
+@pytest.mark.skipif(
+    not MIROCAM.is_dir(),
+    reason=f"real calibration photos not found at {MIROCAM} (set ENDODEPTH_SHARED)",
+)
 def test_real_capsule_photos_against_the_makers_matlab_result():
     images = [cv2.imread(str(p)) for p in sorted(MIROCAM.glob("*.jpg"))]
     c = calibrate_camera(images, (7, 6), 2.0, min_views=8, detector="sb")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from cavity_scene import HEIGHT, WIDTH, K, camera_from_world, cavity_mesh, render_depth
 
 from endodepth.evaluation.ct import (
     evaluate_frame,
@@ -19,6 +18,14 @@ from endodepth.evaluation.ct import (
 )
 from endodepth.evaluation.imlop import Surface
 from endodepth.geometry import backproject, invert, rotation_angle_deg, transform
+from endodepth.synthetic.cavity_scene import (
+    HEIGHT,
+    WIDTH,
+    K,
+    camera_from_world,
+    cavity_mesh,
+    render_depth,
+)
 
 LANDMARK_PIXELS = np.array([[20, 15], [140, 20], [80, 64], [25, 110], [135, 105], [60, 40]])
 

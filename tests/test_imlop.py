@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import open3d as o3d
 import pytest
 import trimesh
-from cavity_scene import K, camera_from_world, cavity_mesh, random_similarity_offset, render_depth
 from scipy.spatial.transform import Rotation
 
 from endodepth.evaluation.ct import oriented_cloud, sample_uniform
@@ -21,6 +18,13 @@ from endodepth.evaluation.imlop import (
     register,
 )
 from endodepth.geometry import invert, rotation_angle_deg
+from endodepth.synthetic.cavity_scene import (
+    K,
+    camera_from_world,
+    cavity_mesh,
+    random_similarity_offset,
+    render_depth,
+)
 
 
 @pytest.fixture(scope="module")
@@ -169,18 +173,3 @@ def test_scale_and_translation_stay_inside_their_bounds(scene):
     assert 0.9 - 1e-9 <= result.scale / initial.scale <= 1.1 + 1e-9
     assert moved <= 2.0 + 1e-9
     assert result.scale_bound_active and result.translation_bound_active
-
-
-@pytest.mark.slow
-def test_one_registration_of_3000_points_on_327k_triangles_takes_under_2_s():
-    mesh = cavity_mesh(7)
-    cam_from_world = camera_from_world()
-    points, normals, _ = oriented_cloud(render_depth(mesh, cam_from_world), K)
-    chosen = sample_uniform(len(points), 3000, seed=0)
-    world_from_cam = invert(cam_from_world)
-    truth = Similarity(1.0, world_from_cam[:3, :3], world_from_cam[:3, 3])
-    surface = Surface(mesh.vertices, mesh.faces, threads=1)
-    initial = perturbed(truth, points[chosen], 10.0, 3.0, 0.1, seed=0)
-    start = time.process_time()  # CPU time: one thread, robust to a busy machine
-    register(points[chosen], normals[chosen], surface, initial, ImlopOptions())
-    assert time.process_time() - start < 2.0

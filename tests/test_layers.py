@@ -6,10 +6,11 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from surface_scene import circular_mask, intrinsics, look_down, render_depth, surface_mesh
 
 from endodepth.geometry import backproject, invert, make_pose, relative_pose
 from endodepth.learning.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
+from endodepth.synthetic.render import pinhole_depth
+from endodepth.synthetic.surface_scene import circular_mask, intrinsics, look_down, surface_mesh
 
 
 def random_rotation(rng: np.random.Generator, max_angle: float) -> np.ndarray:
@@ -58,8 +59,8 @@ def rendered_pair() -> dict[str, np.ndarray]:
     cam_j = look_down(np.array([0.0, 0.0, 0.0]), 0.0, (0.05, -0.03))
     cam_k = look_down(np.array([5.0, 2.0, 1.5]), 0.15, (-0.04, 0.08))
     return {
-        "depth_j": render_depth(scene, K, cam_j, height, width),
-        "depth_k": render_depth(scene, K, cam_k, height, width),
+        "depth_j": pinhole_depth(scene, K, cam_j, height, width),
+        "depth_k": pinhole_depth(scene, K, cam_k, height, width),
         "K": K,
         "T_k_from_j": relative_pose(cam_j, cam_k),
         "mask": circular_mask(height, width),

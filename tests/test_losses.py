@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from surface_scene import circular_mask, intrinsics, look_down, render_depth, surface_mesh
 
 from endodepth.geometry import backproject, make_pose, project, relative_pose, transform
 from endodepth.learning.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
@@ -15,6 +14,8 @@ from endodepth.learning.losses import (
     SparseFlowLoss,
     overall_loss,
 )
+from endodepth.synthetic.render import pinhole_depth
+from endodepth.synthetic.surface_scene import circular_mask, intrinsics, look_down, surface_mesh
 
 HEIGHT, WIDTH = 48, 64
 
@@ -27,7 +28,7 @@ def scene_pair() -> dict[str, torch.Tensor]:
     cam_j = look_down(np.zeros(3), 0.0, (0.05, 0.0))
     cam_k = look_down(np.array([4.0, -2.0, 1.0]), 0.1, (0.0, 0.06))
     scene = surface_mesh()
-    depth = {n: render_depth(scene, K, c, HEIGHT, WIDTH) for n, c in (("j", cam_j), ("k", cam_k))}
+    depth = {n: pinhole_depth(scene, K, c, HEIGHT, WIDTH) for n, c in (("j", cam_j), ("k", cam_k))}
     T = {"jk": relative_pose(cam_j, cam_k), "kj": relative_pose(cam_k, cam_j)}
     mask = circular_mask(HEIGHT, WIDTH)
     out = {"K": K, "T_k_from_j": T["jk"], "T_j_from_k": T["kj"], "fov_mask": mask[None]}

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from surface_scene import make_video
 
 from endodepth.geometry import backproject, project, transform
 from endodepth.learning.augmentation import augment_frame, photometric_augmentation
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
+from endodepth.synthetic.surface_scene import make_video
 
 
 @pytest.fixture(scope="module")

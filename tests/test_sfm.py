@@ -1,6 +1,5 @@
 """COLMAP SfM through pycolmap on a rendered video: fixed camera, pose convention, trajectory."""
 
-import cv2  # noqa: F401  (cv2 before pycolmap)
 import numpy as np
 import pandas as pd
 import pytest

@@ -6,10 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from surface_scene import make_video, surface_mesh
 
 from endodepth.learning.model import ModelConfig, load_model
 from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
+from endodepth.synthetic.surface_scene import make_video, surface_mesh
 from endodepth.training_data.sparse_video import save_sparse_video
 
 MODEL = ModelConfig(

@@ -5,7 +5,8 @@
 - :func:`render_checkerboard`: a planar checkerboard seen from varied viewpoints by that camera.
 
 Rays come from :func:`endodepth.camera.pixel_rays` (the project's lens model) and are cast with
-Open3D, so the truth is independent of OpenCV's calibration and undistortion.
+Open3D (:func:`endodepth.synthetic.render.cast`), so the truth is independent of OpenCV's
+calibration and undistortion.
 """
 
 from __future__ import annotations
@@ -14,10 +15,11 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import open3d as o3d
 
-from endodepth.camera import Camera, pixel_rays
+from endodepth.camera import Camera, fov_mask, pixel_rays
 from endodepth.geometry import make_pose
+from endodepth.synthetic.render import cast, make_scene
+from endodepth.synthetic.surface_scene import height_field_mesh
 
 CAMERA = Camera(
     width=240,
@@ -48,19 +50,11 @@ def terrain_height(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return 3.0 * np.sin(x / 7.0) * np.cos(y / 9.0) + 2.0 * np.sin((x + y) / 5.0)
 
 
-def _terrain_mesh(spacing: float = 0.5) -> o3d.t.geometry.TriangleMesh:
+def _terrain_mesh(spacing: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and triangles of the terrain over :data:`TERRAIN_BOUNDS`."""
     x_min, x_max, y_min, y_max = TERRAIN_BOUNDS
     xs, ys = np.arange(x_min, x_max, spacing), np.arange(y_min, y_max, spacing)
-    gx, gy = np.meshgrid(xs, ys)
-    vertices = np.stack([gx, gy, terrain_height(gx, gy)], axis=-1).reshape(-1, 3)
-    index = np.arange(gx.size).reshape(gx.shape)
-    a, b = index[:-1, :-1].ravel(), index[:-1, 1:].ravel()
-    c, d = index[1:, :-1].ravel(), index[1:, 1:].ravel()
-    triangles = np.concatenate([np.stack([a, b, c], 1), np.stack([b, d, c], 1)])
-    mesh = o3d.t.geometry.TriangleMesh()
-    mesh.vertex.positions = o3d.core.Tensor(vertices.astype(np.float32))
-    mesh.triangle.indices = o3d.core.Tensor(triangles.astype(np.int32))
-    return mesh
+    return height_field_mesh(xs, ys, terrain_height)
 
 
 def _texture(seed: int) -> np.ndarray:
@@ -95,11 +89,10 @@ def terrain_trajectory(count: int) -> np.ndarray:
 
 def render_terrain(count: int = 40, seed: int = 0, camera: Camera = CAMERA) -> RenderedVideo:
     """Render ``count`` frames of the terrain along :func:`terrain_trajectory`."""
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(_terrain_mesh())
+    scene = make_scene(*_terrain_mesh())
     texture = _texture(seed)
     rays_cam = pixel_rays(camera).reshape(-1, 3)
-    inside = _fov(camera)
+    inside = fov_mask(camera)
     rng = np.random.default_rng(seed + 1)
     frames, depths, poses = [], [], terrain_trajectory(count)
     x_min, _, y_min, _ = TERRAIN_BOUNDS
@@ -107,9 +100,8 @@ def render_terrain(count: int = 40, seed: int = 0, camera: Camera = CAMERA) -> R
         rotation = cam_from_world[:3, :3]
         centre = -rotation.T @ cam_from_world[:3, 3]
         directions = rays_cam @ rotation
-        rays = np.concatenate([np.broadcast_to(centre, directions.shape), directions], axis=1)
-        hit = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
-        depth = hit["t_hit"].numpy().astype(np.float64)  # rays have z = 1: t is z-depth
+        hit = cast(scene, np.broadcast_to(centre, directions.shape), directions)
+        depth = hit["t_hit"].astype(np.float64)  # rays have z = 1: t is z-depth
         depth[~np.isfinite(depth)] = 0.0
         points = centre + directions * depth[:, None]
         shape = (camera.height, camera.width)
@@ -126,12 +118,6 @@ def render_terrain(count: int = 40, seed: int = 0, camera: Camera = CAMERA) -> R
         frames.append(rgb)
         depths.append(depth.reshape(camera.height, camera.width) * inside)
     return RenderedVideo(np.stack(frames), np.stack(depths), poses)
-
-
-def _fov(camera: Camera) -> np.ndarray:
-    v, u = np.mgrid[0 : camera.height, 0 : camera.width]
-    distance = np.hypot(u - camera.fov_centre[0], v - camera.fov_centre[1])
-    return (distance <= camera.fov_radius).astype(np.float64)
 
 
 def board_poses(count: int, seed: int, inner_corners: tuple[int, int], square_mm: float):
@@ -159,7 +145,7 @@ def render_checkerboard(
     """Frames ``(count, H, W, 3)`` uint8 of a checkerboard (2x2 supersampled, FoV border)."""
     s = 2
     rays_cam = pixel_rays(camera, supersampling=s).reshape(-1, 3)
-    inside = _fov(camera)
+    inside = fov_mask(camera)
     frames = []
     for cam_from_world in board_poses(count, seed, inner_corners, square_mm):
         rotation, translation = cam_from_world[:3, :3], cam_from_world[:3, 3]

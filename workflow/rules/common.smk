@@ -6,6 +6,8 @@ import pandas as pd
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
+from endodepth.folds import fold_videos
+
 OPTIONAL_COLUMNS = ["ct_surface", "landmarks", "truth"]
 FILE_COLUMNS = ["calibration_video", "video_file"] + OPTIONAL_COLUMNS
 
@@ -81,14 +83,9 @@ def video_calibration(wildcards):
     return f"results/cameras/{video_row(wildcards)['camera']}/calibration.json"
 
 
-def videos_of(patients):
-    return videos.index[videos["patient"].isin(patients)].tolist()
-
-
-def fold_training_videos(patient):
-    """All videos but the test patient's and the validation subjects' (leave one patient out)."""
-    held_out = [patient] + config["folds"]["validation"]
-    return videos.index[~videos["patient"].isin(held_out)].tolist()
+def fold_of(patient):
+    """Training, validation and test videos of the fold of test patient ``patient``."""
+    return fold_videos(videos, patient, config["folds"]["validation"])
 
 
 def sparse_folders(video_ids):
@@ -96,20 +93,16 @@ def sparse_folders(video_ids):
 
 
 def fold_training_sparse(wildcards):
-    return sparse_folders(fold_training_videos(wildcards.patient))
+    return sparse_folders(fold_of(wildcards.patient).training)
 
 
 def fold_validation_sparse(wildcards):
-    return sparse_folders(videos_of(config["folds"]["validation"]))
+    return sparse_folders(fold_of(wildcards.patient).validation)
 
 
 def final_targets():
     evaluations = [f"results/fold_{p}/eval.csv" for p in config["folds"]["test"]]
     return evaluations + ["results/report/report.md"]
-
-
-def fold_test_videos(patient):
-    return videos_of([patient])
 
 
 def has(video, column):
@@ -119,7 +112,7 @@ def has(video, column):
 def fold_evaluations(wildcards):
     """Per-video evaluation tables of a fold: SfM always, dense truth and CT where available."""
     tables = []
-    for video in fold_test_videos(wildcards.patient):
+    for video in fold_of(wildcards.patient).test:
         prefix = f"results/fold_{wildcards.patient}/eval/{video}"
         tables.append(f"{prefix}.sfm.parquet")
         if has(video, "truth"):
@@ -146,7 +139,7 @@ def optional_truth(wildcards):
 
 def qualitative_video(patient):
     """The fold's first test video: the one the report shows."""
-    return fold_test_videos(patient)[0]
+    return fold_of(patient).test[0]
 
 
 def report_inputs(wildcards):

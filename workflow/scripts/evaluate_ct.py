@@ -1,6 +1,5 @@
 """CT-based evaluation of one test video: IMLOP registration of the landmark frames (Fig. 4)."""
 
-import cv2  # noqa: F401  (before anything that may load pycolmap)
 import pandas as pd
 
 from endodepth.evaluation.ct import read_surface, write_registered_clouds

@@ -2,8 +2,6 @@
 
 import logging
 
-import cv2  # noqa: F401  (before anything that may load pycolmap)
-
 from endodepth.evaluation.fold import dense_truth_evaluation, load_grid, load_truth_on_grid
 from endodepth.evaluation.prediction import load_predictions
 from endodepth.rule_log import log_to

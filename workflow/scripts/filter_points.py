@@ -2,8 +2,6 @@
 
 import logging
 
-import cv2  # noqa: F401  (cv2 before pycolmap, see docs/training-data.md)
-
 from endodepth.atomic import atomic_path
 from endodepth.rule_log import log_to
 from endodepth.training_data.point_filter import filter_points

@@ -1,6 +1,5 @@
 """Predict the depth of every registered frame of one video with a fold's model."""
 
-import cv2  # noqa: F401  (before anything that may load pycolmap; see the README)
 import torch
 
 from endodepth.evaluation.prediction import predict_video

@@ -1,6 +1,6 @@
 """Rule sfm: COLMAP model of one undistorted video and its quality table.
 
-COLMAP's own log (glog, on stderr) is sent to the rule's log file. cv2 is not imported here.
+COLMAP's own log (glog, on stderr) is sent to the rule's log file.
 """
 
 import logging

@@ -2,7 +2,6 @@
 
 import logging
 
-import cv2  # noqa: F401  (cv2 before pycolmap, see docs/training-data.md)
 import pandas as pd
 
 from endodepth.atomic import atomic_path

@@ -31,6 +31,7 @@ __all__ = [
     "landmark_points",
     "orient_surface",
     "oriented_cloud",
+    "read_first_registered_cloud",
     "read_surface",
     "residual_mm",
     "sample_uniform",
@@ -276,3 +277,12 @@ def write_registered_clouds(
     }
     with atomic_path(path) as temporary:
         np.savez_compressed(temporary, **arrays)
+
+
+def read_first_registered_cloud(path: str | os.PathLike) -> tuple[int, np.ndarray] | None:
+    """The first frame of a file of :func:`write_registered_clouds` and its ``registered (N, 3)``
+    cloud (CT mm); None when the file holds no frame."""
+    with np.load(path) as clouds:
+        if len(clouds["frame"]) == 0:
+            return None
+        return int(clouds["frame"][0]), clouds["registered"][0]

@@ -5,6 +5,11 @@ training-data statistics (calibration, SfM quality, sparse data). Figures (PNG):
 the CT residual errors per fold (as the paper's Fig. 4), a qualitative figure (frame | predicted
 depth | true depth | registered cloud over the CT surface), and the training curves.
 Every number comes from a file of the pipeline, named in the report's captions.
+
+The qualitative figure shows, per fold, one frame of the first test video: the first frame of
+the CT evaluation where the video has one (with the prediction scaled by that frame's IMLOP
+scale, and the CT vertices around the registered cloud), otherwise the middle frame (with the
+prediction's own scale).
 """
 
 from __future__ import annotations
@@ -19,12 +24,24 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
+import trimesh  # noqa: E402
+
+from endodepth.evaluation.ct import read_first_registered_cloud  # noqa: E402
+from endodepth.evaluation.fold import load_grid, load_truth_on_grid  # noqa: E402
+from endodepth.evaluation.prediction import load_predictions  # noqa: E402
+from endodepth.training_data.sparse_video import load_sparse_video  # noqa: E402
 
 __all__ = [
     "FoldFiles",
+    "QualitativeFiles",
+    "QualitativeRow",
     "ct_residual_boxplot",
+    "ct_scale",
     "metrics_tables",
     "qualitative_figure",
+    "qualitative_row",
+    "report_markdown",
+    "surface_near",
     "training_curves_figure",
     "training_data_tables",
 ]
@@ -38,6 +55,83 @@ class FoldFiles:
     summary: Path
     per_frame: Path
     curves: Path
+
+
+@dataclass(frozen=True)
+class QualitativeFiles:
+    """The files of the video that the qualitative figure shows for one fold.
+
+    ``ct_clouds`` (``write_registered_clouds``) and ``ct_surface`` exist for a video with a CT
+    evaluation, ``truth``, ``undistorted`` and ``calibration`` for one with a dense truth.
+    """
+
+    predictions: Path
+    sparse: Path
+    per_frame: Path
+    ct_clouds: Path | None = None
+    ct_surface: Path | None = None
+    truth: Path | None = None
+    undistorted: Path | None = None
+    calibration: Path | None = None
+
+
+@dataclass(frozen=True)
+class QualitativeRow:
+    """One row of the qualitative figure: ``image (H, W, 3)``, ``depth (H, W)`` (the scaled
+    prediction, mm), ``true_depth (H, W)`` or None, ``mask (H, W)``, ``registered (P, 3)`` CT mm
+    or None and ``surface (V, 3)`` CT vertices near the registered cloud or None."""
+
+    title: str
+    image: np.ndarray
+    depth: np.ndarray
+    true_depth: np.ndarray | None
+    mask: np.ndarray
+    registered: np.ndarray | None
+    surface: np.ndarray | None
+
+
+def ct_scale(per_frame: pd.DataFrame, frame: int) -> float:
+    """The scale of the IMLOP similarity of ``frame`` in a fold's per-frame table."""
+    ct = per_frame[(per_frame["evaluation"] == "ct") & (per_frame["frame"] == frame)]
+    return float(ct.loc[ct["metric"] == "scale", "value"].iloc[0])
+
+
+def surface_near(
+    vertices: np.ndarray, cloud: np.ndarray, margin_mm: float = 2.0, max_points: int = 20000
+) -> np.ndarray:
+    """The ``vertices: (V, 3)`` inside the bounding box of ``cloud: (P, 3)`` grown by
+    ``margin_mm``, thinned to every k-th so that about ``max_points`` remain."""
+    low, high = cloud.min(0) - margin_mm, cloud.max(0) + margin_mm
+    near = vertices[np.all((vertices > low) & (vertices < high), axis=1)]
+    return near[:: max(1, len(near) // max_points)]
+
+
+def qualitative_row(video_name: str, files: QualitativeFiles) -> QualitativeRow:
+    """The qualitative row of one fold (frame choice in the module docstring)."""
+    predictions = load_predictions(files.predictions)
+    video = load_sparse_video(files.sparse)
+    j, registered, surface = len(video) // 2, None, None
+    first = read_first_registered_cloud(files.ct_clouds) if files.ct_clouds else None
+    if first is None:
+        scale = float(predictions["scale"][j])
+    else:
+        frame, registered = first
+        j = int(np.flatnonzero(video.frame_index == frame)[0])
+        scale = ct_scale(pd.read_parquet(files.per_frame), frame)
+        surface = surface_near(np.asarray(trimesh.load_mesh(files.ct_surface).vertices), registered)
+    true_depth = None
+    if files.truth is not None:
+        grid = load_grid(files.calibration, files.undistorted, video)
+        true_depth = load_truth_on_grid(files.truth, grid, video.frame_index[j : j + 1])[0][0]
+    return QualitativeRow(
+        title=f"{video_name} frame {video.frame_index[j]}",
+        image=video.images[j],
+        depth=scale * predictions["depth"][j],
+        true_depth=true_depth,
+        mask=video.mask,
+        registered=registered,
+        surface=surface,
+    )
 
 
 def _markdown(table: pd.DataFrame, digits: int = 3) -> str:
@@ -148,27 +242,19 @@ def training_curves_figure(folds: list[FoldFiles], path: Path) -> None:
     plt.close(figure)
 
 
-def qualitative_figure(
-    rows: list[dict],
-    path: Path,
-) -> None:
-    """One row per entry: frame | predicted depth | true depth | registered cloud over CT.
-
-    Each entry holds ``title``, ``image (H, W, 3)``, ``depth (H, W)`` (scaled prediction),
-    ``true_depth (H, W)`` or None, ``mask (H, W)``, ``registered (P, 3)`` or None and
-    ``surface (V, 3)`` CT vertices near the registered cloud.
-    """
+def qualitative_figure(rows: list[QualitativeRow], path: Path) -> None:
+    """One row per entry: frame | predicted depth | true depth | registered cloud over CT."""
     figure = plt.figure(figsize=(13, 3.2 * len(rows)))
     for i, row in enumerate(rows):
-        valid = row["mask"]
-        top = np.percentile(row["depth"][valid], 98)
-        if row["true_depth"] is not None:
-            top = max(top, np.percentile(row["true_depth"][valid], 98))
+        valid = row.mask
+        top = np.percentile(row.depth[valid], 98)
+        if row.true_depth is not None:
+            top = max(top, np.percentile(row.true_depth[valid], 98))
         panels = [
-            (row["image"], "frame", None),
-            (np.where(valid, row["depth"], np.nan), "predicted depth (mm)", top),
+            (row.image, "frame", None),
+            (np.where(valid, row.depth, np.nan), "predicted depth (mm)", top),
             (
-                None if row["true_depth"] is None else np.where(valid, row["true_depth"], np.nan),
+                None if row.true_depth is None else np.where(valid, row.true_depth, np.nan),
                 "true depth (mm)",
                 top,
             ),
@@ -176,7 +262,7 @@ def qualitative_figure(
         for p, (image, title, vmax) in enumerate(panels):
             axis = figure.add_subplot(len(rows), 4, 4 * i + p + 1)
             axis.set_axis_off()
-            axis.set_title(f"{row['title']}: {title}" if p == 0 else title, fontsize=9)
+            axis.set_title(f"{row.title}: {title}" if p == 0 else title, fontsize=9)
             if image is None:
                 axis.text(0.5, 0.5, "no truth", ha="center", va="center")
             elif vmax is None:
@@ -186,8 +272,8 @@ def qualitative_figure(
                 figure.colorbar(shown, ax=axis, fraction=0.04)
         axis = figure.add_subplot(len(rows), 4, 4 * i + 4, projection="3d")
         axis.set_title("registered cloud (red) on CT (grey)", fontsize=9)
-        if row["registered"] is not None:
-            surface, cloud = row["surface"], row["registered"]
+        if row.registered is not None:
+            surface, cloud = row.surface, row.registered
             axis.scatter(*surface.T, s=0.2, c="0.6", alpha=0.3)
             axis.scatter(*cloud.T, s=0.5, c="tab:red")
             axis.set_box_aspect(np.ptp(np.vstack([surface, cloud]), axis=0) + 1e-6)
@@ -195,3 +281,26 @@ def qualitative_figure(
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
+
+
+def report_markdown(
+    folds: list[FoldFiles],
+    calibrations: list[Path],
+    sfm_quality: list[Path],
+    sparse_stats: list[Path],
+) -> str:
+    """The text of ``results/report/report.md``: evaluation and training-data tables, figures."""
+    text = "\n\n".join(
+        [
+            "# Results",
+            "Made by the `report` rule from the files named in each heading.",
+            "## Evaluation (results/fold_*/eval.csv)",
+            metrics_tables(folds),
+            "## Training data",
+            training_data_tables(calibrations, sfm_quality, sparse_stats),
+            "## Figures",
+            "![CT residuals](ct_residuals.png)\n\n![qualitative](qualitative.png)\n\n"
+            "![training curves](training_curves.png)",
+        ]
+    )
+    return text + "\n"

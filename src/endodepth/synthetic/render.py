@@ -21,11 +21,19 @@ import numpy as np
 import open3d as o3d
 
 from endodepth.camera import Camera, fov_mask, pixel_rays
-from endodepth.geometry import invert
+from endodepth.geometry import backproject, invert
 from endodepth.synthetic.anatomy import Anatomy
 from endodepth.synthetic.texture import Texture
 
-__all__ = ["Light", "RenderedView", "Renderer", "cast", "make_scene", "vertex_normals"]
+__all__ = [
+    "Light",
+    "RenderedView",
+    "Renderer",
+    "cast",
+    "make_scene",
+    "pinhole_depth",
+    "vertex_normals",
+]
 
 
 @dataclass(frozen=True)
@@ -65,6 +73,24 @@ def cast(
     rays = np.concatenate([origins, directions], axis=1).astype(np.float32)
     result = scene.cast_rays(o3d.core.Tensor(rays), nthreads=1)
     return {key: result[key].numpy() for key in ("t_hit", "primitive_ids", "primitive_uvs")}
+
+
+def pinhole_depth(
+    scene: o3d.t.geometry.RaycastingScene,
+    K: np.ndarray,
+    cam_from_world: np.ndarray,
+    height: int,
+    width: int,
+) -> np.ndarray:
+    """z-depth ``(height, width)`` float64 of ``scene`` seen from ``cam_from_world: (4, 4)`` by
+    a pinhole camera ``K: (3, 3)`` (no distortion), rays through the OpenCV pixel centres; inf
+    where no surface is hit."""
+    world_from_cam = invert(cam_from_world)
+    rays_cam = backproject(np.ones((height, width)), K).reshape(-1, 3)  # z = 1: t is z-depth
+    directions = rays_cam @ world_from_cam[:3, :3].T
+    origins = np.broadcast_to(world_from_cam[:3, 3], directions.shape)
+    depth = cast(scene, origins, directions)["t_hit"].astype(np.float64)
+    return depth.reshape(height, width)
 
 
 def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:

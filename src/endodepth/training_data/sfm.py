@@ -21,6 +21,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+# cv2 before pycolmap: with pycolmap loaded first, cv2.imwrite aborted. This is the one module
+# that imports pycolmap, so every process that loads it has cv2 loaded first.
+import cv2  # noqa: F401
 import numpy as np
 import pandas as pd
 import pycolmap
@@ -112,8 +115,7 @@ def feature_mask(mask_path: Path, margin_px: int, output_path: Path) -> None:
 
     Keypoints then lie at least ``margin_px`` inside the mask and the image (where the view
     touches the image edge), so that reprojections of the points, off by their reprojection
-    error (COLMAP keeps up to 4 px), stay inside both. PIL and scipy, not cv2: cv2 must not be
-    imported after pycolmap. scipy.ndimage is imported here, not with the module, because the
+    error (COLMAP keeps up to 4 px), stay inside both. scipy.ndimage is imported here, not with the module, because the
     stages after SfM read models with this module and would pay a quarter second for it.
     """
     from scipy.ndimage import binary_erosion

@@ -1,17 +1,28 @@
-"""Test scene: a bumpy closed cavity (mm) seen by a pinhole camera inside it.
+"""Check scene: a bumpy closed cavity (mm) seen by a pinhole camera inside it.
 
 Shared by tests/test_imlop.py, tests/test_ct_evaluation.py and bench/imlop.py. Independent
-of the synthetic anatomy generator on purpose. Depth is rendered with Open3D ray casting.
+of the synthetic anatomy generator on purpose. Depth is rendered with Open3D ray casting
+(:func:`endodepth.synthetic.render.pinhole_depth`).
 """
 
 from __future__ import annotations
 
 import numpy as np
-import open3d as o3d
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from endodepth.geometry import invert, make_pose, pixel_grid
+from endodepth.geometry import invert, make_pose
+from endodepth.synthetic.render import make_scene, pinhole_depth
+
+__all__ = [
+    "HEIGHT",
+    "K",
+    "WIDTH",
+    "camera_from_world",
+    "cavity_mesh",
+    "random_similarity_offset",
+    "render_depth",
+]
 
 HEIGHT, WIDTH = 128, 160
 K = np.array([[80.0, 0.0, 79.5], [0.0, 80.0, 63.5], [0.0, 0.0, 1.0]])
@@ -40,19 +51,8 @@ def camera_from_world() -> np.ndarray:
 
 def render_depth(mesh: trimesh.Trimesh, cam_from_world: np.ndarray) -> np.ndarray:
     """z-depth ``(HEIGHT, WIDTH)`` of ``mesh`` seen with ``K`` (inf where no surface is hit)."""
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(
-        o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
-        o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
-    )
-    world_from_cam = invert(cam_from_world)
-    uv = pixel_grid(HEIGHT, WIDTH)
-    rays_cam = np.concatenate([uv, np.ones((HEIGHT, WIDTH, 1))], axis=-1) @ np.linalg.inv(K).T
-    directions = rays_cam @ world_from_cam[:3, :3].T
-    origins = np.broadcast_to(world_from_cam[:3, 3], directions.shape)
-    rays = np.concatenate([origins, directions], axis=-1).astype(np.float32)
-    # directions have unit z in the camera frame, so the ray parameter is the z-depth
-    return scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+    scene = make_scene(np.asarray(mesh.vertices), np.asarray(mesh.faces))
+    return pinhole_depth(scene, K, cam_from_world, HEIGHT, WIDTH)
 
 
 def random_similarity_offset(

@@ -1,18 +1,34 @@
-"""Generated scenes with analytic ground truth for the training tests (not part of the library).
+"""Check scene with analytic ground truth for the training tests and bench/training_step.py.
 
 A smooth height-field surface ``z = f(x, y)`` in millimetres, seen by a pinhole camera that
-moves over it looking along +z. Depth maps are rendered with Open3D's RaycastingScene; sparse
-points are sampled on the surface and projected with the lead's numpy geometry.
+moves over it looking along +z. Depth maps are rendered with Open3D ray casting
+(:func:`endodepth.synthetic.render.pinhole_depth`); sparse points are sampled on the surface
+and projected with :mod:`endodepth.geometry`.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 import open3d as o3d
 import pandas as pd
 
 from endodepth.geometry import backproject, invert, make_pose, project, transform
+from endodepth.synthetic.render import make_scene, pinhole_depth
 from endodepth.training_data.sparse_video import SparseVideo
+
+__all__ = [
+    "circular_mask",
+    "height_field_mesh",
+    "intrinsics",
+    "look_down",
+    "make_video",
+    "shade",
+    "surface_height",
+    "surface_mesh",
+    "trajectory",
+]
 
 
 def surface_height(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -20,34 +36,25 @@ def surface_height(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return 40.0 + 4.0 * np.sin(x / 9.0) * np.cos(y / 11.0) + 2.0 * np.sin((x + y) / 5.0)
 
 
-def surface_mesh(extent: float = 120.0, cells: int = 240) -> o3d.t.geometry.RaycastingScene:
-    """Raycasting scene of the surface over ``[-extent, extent]^2``."""
-    grid = np.linspace(-extent, extent, cells + 1)
-    x, y = np.meshgrid(grid, grid)
-    vertices = np.stack([x, y, surface_height(x, y)], axis=-1).reshape(-1, 3)
-    index = np.arange((cells + 1) ** 2).reshape(cells + 1, cells + 1)
+def height_field_mesh(
+    xs: np.ndarray, ys: np.ndarray, height: Callable[[np.ndarray, np.ndarray], np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles of the height field ``z = height(x, y)`` over the grid ``xs: (X,)`` by
+    ``ys: (Y,)``: ``vertices: (Y * X, 3)`` row by row, ``triangles: (2 (Y - 1) (X - 1), 3)``,
+    two per grid cell."""
+    gx, gy = np.meshgrid(xs, ys)
+    vertices = np.stack([gx, gy, height(gx, gy)], axis=-1).reshape(-1, 3)
+    index = np.arange(gx.size).reshape(gx.shape)
     a, b = index[:-1, :-1].ravel(), index[:-1, 1:].ravel()
     c, d = index[1:, :-1].ravel(), index[1:, 1:].ravel()
     triangles = np.concatenate([np.stack([a, b, c], 1), np.stack([b, d, c], 1)])
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(vertices.astype(np.float32), triangles.astype(np.uint32))
-    return scene
+    return vertices, triangles
 
 
-def render_depth(
-    scene: o3d.t.geometry.RaycastingScene,
-    K: np.ndarray,
-    cam_from_world: np.ndarray,
-    height: int,
-    width: int,
-) -> np.ndarray:
-    """z-depth ``(H, W)`` float64 of the scene; rays through OpenCV pixel centres."""
-    world_from_cam = invert(cam_from_world)
-    rays_cam = backproject(np.ones((height, width)), K)  # z = 1, so t_hit is the z-depth
-    directions = rays_cam @ world_from_cam[:3, :3].T
-    origins = np.broadcast_to(world_from_cam[:3, 3], directions.shape)
-    rays = np.concatenate([origins, directions], axis=-1).astype(np.float32)
-    return scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+def surface_mesh(extent: float = 120.0, cells: int = 240) -> o3d.t.geometry.RaycastingScene:
+    """Raycasting scene of the surface over ``[-extent, extent]^2``."""
+    grid = np.linspace(-extent, extent, cells + 1)
+    return make_scene(*height_field_mesh(grid, grid, surface_height))
 
 
 def look_down(position: np.ndarray, yaw: float, tilt: tuple[float, float]) -> np.ndarray:
@@ -116,7 +123,7 @@ def make_video(
     mask = circular_mask(height, width)
     depths, images = [], []
     for pose in cam_from_world:
-        depth = render_depth(scene, K, pose, height, width)
+        depth = pinhole_depth(scene, K, pose, height, width)
         points_world = transform(invert(pose), backproject(depth, K))
         depths.append(depth)
         images.append(shade(depth, points_world, mask))

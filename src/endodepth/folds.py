@@ -1,0 +1,43 @@
+"""Folds of the leave-one-patient-out cross-validation (paper, "Experiment Setup").
+
+A fold is named by its test patient (config ``folds.test``). Its test videos are that patient's,
+its validation videos those of the validation subjects (config ``folds.validation``, the same in
+every fold), its training videos all the others. Videos are ids of the video sheet
+(``config/videos.tsv``, columns in ``workflow/schemas/videos.schema.yaml``), in sheet order.
+Both the workflow (``workflow/rules/common.smk``) and the benchmarks (``bench/fold.py``) form
+their folds here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pandas as pd
+
+__all__ = ["Fold", "fold_videos"]
+
+
+@dataclass(frozen=True)
+class Fold:
+    """Video ids of one fold, each list in sheet order."""
+
+    training: list[str]
+    validation: list[str]
+    test: list[str]
+
+
+def fold_videos(sheet: pd.DataFrame, test_patient: str, validation_patients: list[str]) -> Fold:
+    """The fold of ``test_patient``; ``sheet`` is the video sheet (columns ``video``,
+    ``patient``).
+
+    >>> sheet = pd.DataFrame({"video": ["a", "b", "c", "d"], "patient": ["p1", "p2", "p2", "c1"]})
+    >>> fold_videos(sheet, "p2", ["c1"])
+    Fold(training=['a'], validation=['d'], test=['b', 'c'])
+    """
+    patient = sheet["patient"]
+    held_out = patient.isin([test_patient, *validation_patients])
+    return Fold(
+        training=sheet.loc[~held_out, "video"].tolist(),
+        validation=sheet.loc[patient.isin(validation_patients), "video"].tolist(),
+        test=sheet.loc[patient == test_patient, "video"].tolist(),
+    )

@@ -1,0 +1,26 @@
+"""Leave-one-patient-out folds from the video sheet."""
+
+import pandas as pd
+
+from endodepth.folds import fold_videos
+
+SHEET = pd.DataFrame(
+    {
+        "video": ["p1a", "p2a", "c1a", "p2b", "p3a", "c1b"],
+        "patient": ["p1", "p2", "c1", "p2", "p3", "c1"],
+    }
+)
+
+
+def test_test_patient_and_validation_subjects_are_held_out_of_training():
+    fold = fold_videos(SHEET, "p2", ["c1"])
+    assert fold.training == ["p1a", "p3a"]
+    assert fold.validation == ["c1a", "c1b"]
+    assert fold.test == ["p2a", "p2b"]
+
+
+def test_every_video_is_in_exactly_one_part_of_each_fold():
+    for patient in ["p1", "p2", "p3"]:
+        fold = fold_videos(SHEET, patient, ["c1"])
+        parts = fold.training + fold.validation + fold.test
+        assert sorted(parts) == sorted(SHEET["video"])

@@ -1,0 +1,40 @@
+"""Report helpers: the CT scale of the shown frame, the CT crop, the first registered cloud."""
+
+import numpy as np
+import pandas as pd
+
+from endodepth.evaluation.ct import read_first_registered_cloud
+from endodepth.evaluation.report import ct_scale, surface_near
+
+
+def test_ct_scale_is_the_frames_ct_scale():
+    per_frame = pd.DataFrame(
+        {
+            "evaluation": ["ct", "ct", "ct", "sfm"],
+            "frame": [4, 4, 9, 9],
+            "metric": ["residual_mm", "scale", "scale", "scale"],
+            "value": [0.4, 7.5, 8.0, 1.0],
+        }
+    )
+    assert ct_scale(per_frame, 4) == 7.5
+    assert ct_scale(per_frame, 9) == 8.0
+
+
+def test_surface_near_keeps_the_vertices_inside_the_grown_box_thinned():
+    grid = np.stack(np.meshgrid(*[np.arange(-10.0, 10.5, 0.5)] * 3), -1).reshape(-1, 3)
+    cloud = np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    near = surface_near(grid, cloud, margin_mm=2.0, max_points=10**6)
+    inside = np.all((grid > -2.0) & (grid < 3.0), axis=1)
+    np.testing.assert_array_equal(near, grid[inside])
+    thinned = surface_near(grid, cloud, margin_mm=2.0, max_points=100)
+    np.testing.assert_array_equal(thinned, grid[inside][:: len(grid[inside]) // 100])
+
+
+def test_first_registered_cloud_or_none(tmp_path):
+    registered = np.arange(24.0).reshape(2, 4, 3)
+    np.savez(tmp_path / "clouds.npz", frame=np.array([12, 30]), registered=registered)
+    frame, cloud = read_first_registered_cloud(tmp_path / "clouds.npz")
+    assert frame == 12
+    np.testing.assert_array_equal(cloud, registered[0])
+    np.savez(tmp_path / "empty.npz", frame=np.zeros(0, np.int64), registered=np.zeros((0, 4, 3)))
+    assert read_first_registered_cloud(tmp_path / "empty.npz") is None
