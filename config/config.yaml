@@ -121,6 +121,17 @@ evaluation:
   ct:
     n_points: 3000
     seed: 0
+  fusion:  # docs/evaluation.md, section 7; d = the video's median sparse SfM depth
+    scaling: global
+    voxel_divisor: 32.0
+    truncation_voxels: 4.0
+    max_depth_ratio: 3.0
+    min_weight: 3.0
+    min_frames: 10
+    completeness_mm: 1.0
+    n_points: 5000
+    viewed_spacing_mm: 0.25
+    seed: 0
 
 imlop:
   theta_max_deg: 15.0

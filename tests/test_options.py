@@ -17,6 +17,7 @@ import yaml
 
 from endodepth.evaluation.ct import CtOptions
 from endodepth.evaluation.fold import DenseTruthOptions
+from endodepth.evaluation.fusion import FusionOptions
 from endodepth.evaluation.imlop import ImlopOptions
 from endodepth.evaluation.prediction import PredictionOptions
 from endodepth.learning.model import ModelOptions
@@ -47,6 +48,7 @@ OPTIONS = {
         PredictionOptions,
         DenseTruthOptions,
         CtOptions,
+        FusionOptions,
         ImlopOptions,
     ]
 }

@@ -122,6 +122,15 @@ def fold_evaluations(wildcards):
     return tables
 
 
+def fold_fusions(wildcards):
+    """Fusion metrics of a fold's test videos that have a CT surface and landmarks."""
+    return [
+        f"results/fold_{wildcards.patient}/fusion/{video}/metrics.csv"
+        for video in fold_of(wildcards.patient).test
+        if has(video, "ct_surface") and has(video, "landmarks")
+    ]
+
+
 def sheet_file(column):
     """Input function: the sheet's file in ``column`` for the video of the wildcards."""
 

@@ -481,8 +481,8 @@ properties:
   evaluation:
     type: object
     additionalProperties: false
-    description: Prediction and evaluation (rules `predict`, `evaluate_*`, `evaluate`). Each rule gets only its sub-section, so a changed key reruns only that rule and what follows.
-    required: [method, prediction, dense_truth, ct]
+    description: Prediction and evaluation (rules `predict`, `evaluate_*`, `evaluate`, `fuse`, `fusion`). Each rule gets only its sub-section, so a changed key reruns only that rule and what follows.
+    required: [method, prediction, dense_truth, ct, fusion]
     properties:
       method:
         type: string
@@ -533,6 +533,60 @@ properties:
             type: integer
             default: 0
             description: Seed of the point sampling; frame f of a video uses seed + f.
+      fusion:
+        type: object
+        additionalProperties: false
+        description: Fusion of a video's depths into one TSDF model scored against CT (rules `fuse`, `fusion`; docs/evaluation.md, section 7). Sizes follow the video's median sparse SfM depth d, in scene (SfM) units.
+        properties:
+          scaling:
+            type: string
+            enum: [global, depth_scaling]
+            default: global
+            description: Scaling of the model written as fused.ply (both are scored); global = one median of sparse/predicted depth over the video, depth_scaling = each frame's eq. 6 scale.
+          voxel_divisor:
+            type: number
+            exclusiveMinimum: 0
+            default: 32.0
+            description: TSDF voxel = d / voxel_divisor.
+          truncation_voxels:
+            type: number
+            exclusiveMinimum: 0
+            default: 4.0
+            description: TSDF truncation in voxels.
+          max_depth_ratio:
+            type: number
+            exclusiveMinimum: 0
+            default: 3.0
+            description: Depths beyond max_depth_ratio * d are not fused; the same range (in mm) bounds the viewed CT region.
+          min_weight:
+            type: number
+            exclusiveMinimum: 0
+            default: 3.0
+            description: A voxel is surface only when at least this many frames saw it (TSDF weight).
+          min_frames:
+            type: integer
+            minimum: 1
+            default: 10
+            description: Fewest SfM-registered frames a video needs for fusion (fewer is an error naming the video).
+          completeness_mm:
+            type: number
+            exclusiveMinimum: 0
+            default: 1.0
+            description: A viewed CT point counts as covered when the model lies within this distance (mm).
+          n_points:
+            type: integer
+            minimum: 3
+            default: 5000
+            description: Model vertices registered to CT by IMLOP (drawn uniformly).
+          viewed_spacing_mm:
+            type: number
+            exclusiveMinimum: 0
+            default: 0.25
+            description: Spacing (mm) of the viewed CT points (voxel down-sampling of the camera rays' hits).
+          seed:
+            type: integer
+            default: 0
+            description: Seed of the vertex sampling for IMLOP.
   imlop:
     type: object
     additionalProperties: false

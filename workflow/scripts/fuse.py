@@ -1,0 +1,40 @@
+"""Rule fuse: one test video's depths fused into a TSDF model and scored against CT."""
+
+import pandas as pd
+
+from endodepth.atomic import atomic_path
+from endodepth.evaluation.ct import read_surface
+from endodepth.evaluation.fusion import FusionOptions, fusion_evaluation, plot_fusion, write_mesh
+from endodepth.evaluation.imlop import ImlopOptions
+from endodepth.evaluation.prediction import load_predictions
+from endodepth.rule_log import log_to
+from endodepth.synthetic.truth import read_truth
+from endodepth.training_data.sparse_video import load_sparse_grid, load_sparse_video
+
+log_to(snakemake.log[0], f"fusion of {snakemake.input.predictions}")
+options = FusionOptions.from_config(snakemake.params.fusion)
+predictions = load_predictions(snakemake.input.predictions)
+video = load_sparse_video(snakemake.input.sparse)
+true_cam_from_ct = None
+if snakemake.input.truth:
+    truth = read_truth(snakemake.input.truth[0])
+    true_cam_from_ct = truth.cam_from_world[video.frame_index]
+surface = read_surface(snakemake.input.ct_surface, threads=snakemake.threads)
+outcome = fusion_evaluation(
+    snakemake.wildcards.video,
+    predictions["depth"],
+    predictions["scale"],
+    video,
+    load_sparse_grid(snakemake.input.sparse),
+    surface,
+    pd.read_csv(snakemake.input.landmarks),
+    options,
+    ImlopOptions.from_config(snakemake.params.imlop),
+    true_cam_from_ct,
+)
+shown = f"fused_{options.scaling}"
+plot_fusion(snakemake.output.figure, outcome, shown, surface)
+write_mesh(snakemake.output.fused, outcome.models[shown])
+write_mesh(snakemake.output.reference, outcome.models["sfm_reference"])
+with atomic_path(snakemake.output.metrics) as table:
+    outcome.table.to_csv(table, index=False)
