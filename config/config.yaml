@@ -125,7 +125,7 @@ evaluation:
     scaling: global
     voxel_divisor: 32.0
     truncation_voxels: 4.0
-    max_depth_ratio: 3.0
+    max_depth_ratio: 2.0
     min_weight: 3.0
     min_frames: 10
     completeness_mm: 1.0

@@ -180,4 +180,4 @@ def test_too_few_registered_frames_names_the_video_and_the_cause():
 
 def test_the_volume_follows_the_depth_range_rule():
     grid = fusion_grid(6.4, FusionOptions())
-    assert (grid.voxel, grid.truncation, grid.max_depth) == pytest.approx((0.2, 0.8, 19.2))
+    assert (grid.voxel, grid.truncation, grid.max_depth) == pytest.approx((0.2, 0.8, 12.8))

@@ -122,13 +122,17 @@ def fold_evaluations(wildcards):
     return tables
 
 
-def fold_fusions(wildcards):
+def fusion_metrics(patient):
     """Fusion metrics of a fold's test videos that have a CT surface and landmarks."""
     return [
-        f"results/fold_{wildcards.patient}/fusion/{video}/metrics.csv"
-        for video in fold_of(wildcards.patient).test
+        f"results/fold_{patient}/fusion/{video}/metrics.csv"
+        for video in fold_of(patient).test
         if has(video, "ct_surface") and has(video, "landmarks")
     ]
+
+
+def fold_fusions(wildcards):
+    return fusion_metrics(wildcards.patient)
 
 
 def sheet_file(column):
@@ -167,6 +171,7 @@ def report_inputs(wildcards):
         ],
         "sfm_quality": [f"results/videos/{v}/sfm_quality.tsv" for v in videos.index],
         "sparse_stats": [f"results/videos/{v}/sparse_stats.tsv" for v in videos.index],
+        "fusions": [f"results/fold_{p}/fusion.csv" for p in folds if fusion_metrics(p)],
     }
     for p in folds:
         video = qualitative_video(p)

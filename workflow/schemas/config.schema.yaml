@@ -556,7 +556,7 @@ properties:
           max_depth_ratio:
             type: number
             exclusiveMinimum: 0
-            default: 3.0
+            default: 2.0
             description: Depths beyond max_depth_ratio * d are not fused; the same range (in mm) bounds the viewed CT region.
           min_weight:
             type: number

@@ -53,6 +53,7 @@ markdown = report_markdown(
     [Path(p) for p in inputs.calibrations],
     [Path(p) for p in inputs.sfm_quality],
     [Path(p) for p in inputs.sparse_stats],
+    [Path(p) for p in inputs.fusions],
 )
 Path(snakemake.output.markdown).write_text(markdown)
 logging.info("report written for folds %s", ", ".join(params.folds))

@@ -31,24 +31,33 @@ from endodepth.synthetic.render import cast, make_scene
 from endodepth.training_data.sparse_video import SparseVideo
 
 __all__ = [
+    "SCALINGS",
+    "TABLE_COLUMNS",
+    "CtRegistration",
     "FusionGrid",
     "FusionOptions",
-    "CtRegistration",
+    "FusionOutcome",
     "Landmarks",
+    "camera_centres",
     "cameras_in_ct",
-    "invert_similarity",
     "completeness",
     "fuse",
+    "fused_models",
+    "fusion_evaluation",
     "fusion_grid",
     "global_scale",
+    "invert_similarity",
     "landmark_alignment",
     "mesh_arrays",
     "orient_toward_cameras",
+    "plot_fusion",
     "register_model",
     "score_model",
     "sfm_reference_mesh",
     "true_alignment",
+    "video_landmarks",
     "viewed_points",
+    "write_mesh",
 ]
 
 log = logging.getLogger(__name__)
@@ -75,7 +84,7 @@ class FusionOptions(StageOptions):
     """Scaling of the model written as ``fused.ply``: ``global`` or ``depth_scaling``."""
     voxel_divisor: float = 32.0
     truncation_voxels: float = 4.0
-    max_depth_ratio: float = 3.0
+    max_depth_ratio: float = 2.0
     min_weight: float = 3.0
     """A voxel is part of the surface when at least this many frames saw it (TSDF weight)."""
     min_frames: int = 10

@@ -37,6 +37,7 @@ __all__ = [
     "QualitativeRow",
     "ct_residual_boxplot",
     "ct_scale",
+    "fusion_table",
     "metrics_tables",
     "qualitative_figure",
     "qualitative_row",
@@ -160,6 +161,31 @@ def metrics_tables(folds: list[FoldFiles]) -> str:
         wide = wide.join(frames).reset_index()
         parts.append(f"### {evaluation}, scaling: {scaling}\n\n{_markdown(wide)}")
     return "\n\n".join(parts)
+
+
+FUSION_COLUMNS = {
+    "accuracy_mean_mm": "accuracy mean mm",
+    "accuracy_p95_mm": "accuracy p95 mm",
+    "completeness": "completeness",
+    "true_accuracy_mean_mm": "at true pose: accuracy mean mm",
+    "true_completeness": "at true pose: completeness",
+}
+
+
+def fusion_table(folds: list[FoldFiles], fusions: list[Path]) -> str:
+    """Markdown table of the fused models (``fusion.csv`` of each fold, docs/evaluation.md,
+    section 7) beside the per-frame CT residual of the same fold (``eval.csv``)."""
+    summary = pd.concat([pd.read_csv(f.summary) for f in folds], ignore_index=True)
+    per_frame = summary[(summary["evaluation"] == "ct") & (summary["metric"] == "residual_mm")]
+    residual = per_frame.set_index("fold")["mean"].rename("per-frame CT residual mm")
+    fused = pd.concat([pd.read_csv(path) for path in fusions], ignore_index=True)
+    fused = fused[fused["metric"].isin(FUSION_COLUMNS) & (fused["model"] != "video")]
+    wide = fused.pivot_table(
+        index=["fold", "video", "model"], columns="metric", values="value", aggfunc="first"
+    )
+    wide = wide[[c for c in FUSION_COLUMNS if c in wide]].rename(columns=FUSION_COLUMNS)
+    table = wide.reset_index().join(residual, on="fold")
+    return _markdown(table)
 
 
 def training_data_tables(
@@ -286,6 +312,7 @@ def report_markdown(
     calibrations: list[Path],
     sfm_quality: list[Path],
     sparse_stats: list[Path],
+    fusions: list[Path],
 ) -> str:
     """The text of ``results/report/report.md``: evaluation and training-data tables, figures."""
     text = "\n\n".join(
@@ -294,6 +321,8 @@ def report_markdown(
             "Made by the `report` rule from the files named in each heading.",
             "## Evaluation (results/fold_*/eval.csv)",
             metrics_tables(folds),
+            "## Fused models (results/fold_*/fusion.csv, figures in results/fold_*/fusion/)",
+            fusion_table(folds, fusions) if fusions else "No fold has a video with CT.",
             "## Training data",
             training_data_tables(calibrations, sfm_quality, sparse_stats),
             "## Figures",
