@@ -38,3 +38,33 @@ def test_first_registered_cloud_or_none(tmp_path):
     np.testing.assert_array_equal(cloud, registered[0])
     np.savez(tmp_path / "empty.npz", frame=np.zeros(0, np.int64), registered=np.zeros((0, 4, 3)))
     assert read_first_registered_cloud(tmp_path / "empty.npz") is None
+
+
+def test_fusion_table_puts_the_per_frame_residual_beside_the_fused_scores(tmp_path):
+    from endodepth.evaluation.report import FoldFiles, fusion_table
+
+    summary = pd.DataFrame(
+        {
+            "fold": ["fold_p4", "fold_p4"],
+            "method": ["m", "m"],
+            "evaluation": ["ct", "sfm"],
+            "scaling": ["similarity", "median"],
+            "metric": ["residual_mm", "abs_rel"],
+            "mean": [0.46, 0.1],
+            "std": [0.03, 0.01],
+            "median": [0.45, 0.1],
+            "n": [20, 100],
+        }
+    )
+    summary.to_csv(tmp_path / "eval.csv", index=False)
+    rows = [("p4", "fused_global", "accuracy_mean_mm", 0.8), ("p4", "video", "voxel", 0.2)]
+    rows += [("p4", "fused_global", "completeness", 0.85)]
+    fusion = pd.DataFrame(rows, columns=["video", "model", "metric", "value"])
+    fusion.insert(0, "fold", "fold_p4")
+    fusion.to_csv(tmp_path / "fusion.csv", index=False)
+    fold = FoldFiles("fold_p4", tmp_path / "eval.csv", tmp_path / "x", tmp_path / "y")
+    lines = fusion_table([fold], [tmp_path / "fusion.csv"]).splitlines()
+    assert lines[0] == (
+        "| fold | video | model | accuracy mean mm | completeness | per-frame CT residual mm |"
+    )
+    assert lines[2] == "| fold_p4 | p4 | fused_global | 0.800 | 0.850 | 0.460 |"
