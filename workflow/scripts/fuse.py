@@ -8,7 +8,7 @@ from endodepth.evaluation.fusion import FusionOptions, fusion_evaluation, plot_f
 from endodepth.evaluation.imlop import ImlopOptions
 from endodepth.evaluation.prediction import load_predictions
 from endodepth.rule_log import log_to
-from endodepth.synthetic.truth import read_truth
+from endodepth.synthetic.truth import read_poses
 from endodepth.training_data.sparse_video import load_sparse_grid, load_sparse_video
 
 log_to(snakemake.log[0], f"fusion of {snakemake.input.predictions}")
@@ -17,8 +17,8 @@ predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
 true_cam_from_ct = None
 if snakemake.input.truth:
-    truth = read_truth(snakemake.input.truth[0])
-    true_cam_from_ct = truth.cam_from_world[video.frame_index]
+    _, true_cam_from_ct = read_poses(f"{snakemake.input.truth[0]}/poses.parquet")
+    true_cam_from_ct = true_cam_from_ct[video.frame_index]
 surface = read_surface(snakemake.input.ct_surface, threads=snakemake.threads)
 outcome = fusion_evaluation(
     snakemake.wildcards.video,

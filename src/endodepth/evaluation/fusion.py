@@ -592,6 +592,7 @@ def plot_fusion(
             vmax=max_distance_mm,
         )
         axes.view_init(elev=elevation, azim=azimuth)
+        axes.set_box_aspect(np.ptp(vertices, axis=0))  # equal scale on the three axes
         axes.set_xlabel("x mm")
         axes.set_ylabel("y mm")
         axes.set_zlabel("z mm")
