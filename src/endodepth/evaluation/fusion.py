@@ -21,6 +21,7 @@ from typing import ClassVar
 import numpy as np
 import open3d as o3d
 import pandas as pd
+from scipy.spatial import cKDTree
 
 from endodepth.atomic import atomic_path
 from endodepth.evaluation.imlop import ImlopOptions, ImlopResult, Similarity, Surface, register
@@ -207,8 +208,8 @@ def orient_toward_cameras(mesh: o3d.geometry.TriangleMesh, centres: np.ndarray) 
 
 
 def _nearest(centres: np.ndarray, points: np.ndarray) -> np.ndarray:
-    tree = o3d.geometry.KDTreeFlann(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(centres)))
-    return np.array([tree.search_knn_vector_3d(p, 1)[1][0] for p in points], dtype=np.int64)
+    """Index ``(P,)`` of the nearest of ``centres: (C, 3)`` to each of ``points: (P, 3)``."""
+    return cKDTree(centres).query(points)[1]
 
 
 def sfm_reference_mesh(points: np.ndarray, centres: np.ndarray) -> o3d.geometry.TriangleMesh:
