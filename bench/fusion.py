@@ -14,15 +14,18 @@ percentile vertex-to-CT distance, mm; completeness: share of the viewed CT regio
   where it lies: what the depth prediction leaves;
 - ``true depth + true poses``: the floor of the TSDF itself.
 
-Also prints the spread of the per-frame Depth Scaling scales (scale drift). Run from the
-workflow's working directory once the predictions exist::
+Also prints the spread of the per-frame Depth Scaling scales (scale drift). ``--sweep``
+instead fuses the prediction with the true poses for ``max_depth_ratio`` 1.5 / 2 / 3 and
+``truncation_voxels`` 4 / 8 (how the defaults were chosen, on the validation subject). Run
+from the workflow's working directory once the predictions exist::
 
-    python bench/fusion.py --fold patient4 --video cadaver1
+    python bench/fusion.py --fold patient4 --video cadaver1 [--sweep]
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -53,6 +56,7 @@ def main() -> None:
     parser.add_argument("--fold", default="patient4")
     parser.add_argument("--video", default="cadaver1")
     parser.add_argument("--config", default="config/config.yaml")
+    parser.add_argument("--sweep", action="store_true", help="only the depth-range sweep")
     args = parser.parse_args()
     config = yaml.safe_load(open(args.config))
     options = FusionOptions.from_config(config["evaluation"]["fusion"])
@@ -92,31 +96,22 @@ def main() -> None:
                 ]
             )
 
-    prediction = PredictionOptions.from_config(config["evaluation"]["prediction"])
-    evaluated("predicted + sfm", predictions["depth"], predictions["scale"])
-    truth32 = true_depth.astype(np.float32)
-    evaluated("true depth + sfm", truth32, sfm_scales(truth32, video, prediction))
-
     sfm_to_mm = true_alignment(video.cam_from_world, true_cam_from_ct).scale
-    grid = fusion_grid(sfm_to_mm * float(np.median(video.observations["depth"])), options)
-    viewed = viewed_points(
-        make_scene(surface.vertices, surface.triangles),
-        video.K,
-        video.mask,
-        true_cam_from_ct,
-        grid.max_depth,
-        options.viewed_spacing_mm,
-    )
+    median_mm = sfm_to_mm * float(np.median(video.observations["depth"]))
     sparse = [video.sparse_depth(j) > 0 for j in range(len(video))]
-    to_mm = np.median(
-        np.concatenate(
-            [t[s] / p[s] for t, p, s in zip(true_depth, predictions["depth"], sparse, strict=True)]
+    ratios = [t[s] / p[s] for t, p, s in zip(true_depth, predictions["depth"], sparse, strict=True)]
+    predicted_mm = np.median(np.concatenate(ratios)) * predictions["depth"]
+
+    def at_true_poses(depth: np.ndarray, fusion: FusionOptions) -> list[float]:
+        grid = fusion_grid(median_mm, fusion)
+        viewed = viewed_points(
+            make_scene(surface.vertices, surface.triangles),
+            video.K,
+            video.mask,
+            true_cam_from_ct,
+            grid.max_depth,
+            fusion.viewed_spacing_mm,
         )
-    )
-    for label, depth in [
-        ("predicted + true poses", to_mm * predictions["depth"]),
-        ("true depth + true poses", true_depth),
-    ]:
         mesh = fuse(
             args.video,
             depth,
@@ -125,15 +120,33 @@ def main() -> None:
             video.K,
             true_cam_from_ct,
             grid,
-            options.min_weight,
+            fusion.min_weight,
         )
         vertices, triangles = mesh_arrays(mesh)
         distance = surface.distance(vertices)
-        score = [
-            distance.mean(),
-            np.percentile(distance, 95),
-            completeness(viewed, vertices, triangles, options.completeness_mm),
-        ]
+        covered = completeness(viewed, vertices, triangles, fusion.completeness_mm)
+        return [distance.mean(), np.percentile(distance, 95), covered]
+
+    if args.sweep:
+        print(
+            "max_depth_ratio truncation_voxels: accuracy mean, p95 mm, completeness "
+            "(prediction fused with the true poses)"
+        )
+        for ratio in [1.5, 2.0, 3.0]:
+            for truncation in [4.0, 8.0]:
+                fusion = replace(options, max_depth_ratio=ratio, truncation_voxels=truncation)
+                score = at_true_poses(predicted_mm, fusion)
+                print(ratio, truncation, " ".join(f"{v:.3f}" for v in score), flush=True)
+        return
+    prediction = PredictionOptions.from_config(config["evaluation"]["prediction"])
+    evaluated("predicted + sfm", predictions["depth"], predictions["scale"])
+    truth32 = true_depth.astype(np.float32)
+    evaluated("true depth + sfm", truth32, sfm_scales(truth32, video, prediction))
+    for label, depth in [
+        ("predicted + true poses", predicted_mm),
+        ("true depth + true poses", true_depth),
+    ]:
+        score = at_true_poses(depth, options)
         rows.append([label, *score, *score, 0.0])
     columns = ["variant", *SCORES, *["true_" + s for s in SCORES], "tre_mm"]
     pd.set_option("display.width", 200)
@@ -141,7 +154,7 @@ def main() -> None:
     scale = predictions["scale"]
     print(
         f"per-frame Depth Scaling scale: std / mean {np.std(scale) / np.mean(scale):.3f}, "
-        f"max / min {scale.max() / scale.min():.3f}; viewed CT points {len(viewed)}"
+        f"max / min {scale.max() / scale.min():.3f}"
     )
 
 
