@@ -58,11 +58,11 @@ def fused_cavity():
     mask = np.ones((HEIGHT, WIDTH), dtype=bool)
     grid = FusionGrid(voxel=VOXEL, truncation=4 * VOXEL, max_depth=60.0)
     fused = fuse("cavity", depth, images, mask, K, poses, grid, min_weight=1.0)
-    return mesh, poses, mask, fused
+    return mesh, poses, mask, fused, (depth, images, grid)
 
 
 def test_fusion_of_true_depths_at_true_poses_recovers_the_surface_within_a_voxel(fused_cavity):
-    mesh, poses, mask, fused = fused_cavity
+    mesh, poses, mask, fused, _ = fused_cavity
     vertices, triangles = mesh_arrays(fused)
     distance = Surface(mesh.vertices, mesh.faces).distance(vertices)
     assert len(vertices) > 1000
@@ -73,8 +73,15 @@ def test_fusion_of_true_depths_at_true_poses_recovers_the_surface_within_a_voxel
     assert completeness(viewed, vertices, triangles, VOXEL) > 0.93
 
 
+def test_fusion_gives_the_same_mesh_in_the_same_order_every_run(fused_cavity):
+    _, poses, mask, fused, (depth, images, grid) = fused_cavity
+    again = fuse("cavity", depth, images, mask, K, poses, grid, min_weight=1.0)
+    for first, second in zip(mesh_arrays(fused), mesh_arrays(again), strict=True):
+        np.testing.assert_array_equal(first, second)
+
+
 def test_fused_normals_are_turned_toward_the_cameras(fused_cavity):
-    _, poses, _, fused = fused_cavity
+    _, poses, _, fused, _ = fused_cavity
     centres = np.stack([invert(pose)[:3, 3] for pose in poses])
     fused.triangles = type(fused.triangles)(np.asarray(fused.triangles)[:, ::-1])  # wrong side
     orient_toward_cameras(fused, centres)
@@ -84,7 +91,7 @@ def test_fused_normals_are_turned_toward_the_cameras(fused_cavity):
 
 
 def test_landmark_alignment_through_the_poses_recovers_the_similarity(fused_cavity):
-    mesh, poses, _, fused = fused_cavity
+    mesh, poses, _, fused, _ = fused_cavity
     ct_from_world = Similarity(2.5, Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix(), np.ones(3))
     pixels = np.array([[50.0, 40.0], [110.0, 40.0], [80.0, 64.0], [50.0, 90.0]] * 2)
     frames = np.array([0, 1, 2, 3, 4, 5, 6, 7])

@@ -46,6 +46,7 @@ __all__ = [
     "fused_models",
     "fusion_evaluation",
     "fusion_grid",
+    "in_vertex_order",
     "global_scale",
     "invert_similarity",
     "landmark_alignment",
@@ -185,7 +186,7 @@ def fuse(
         integrated += 1
     mesh = o3d.geometry.TriangleMesh()
     if integrated:
-        mesh = volume.extract_triangle_mesh(weight_threshold=min_weight).to_legacy()
+        mesh = in_vertex_order(volume.extract_triangle_mesh(weight_threshold=min_weight))
     if len(mesh.triangles) == 0:
         raise ValueError(
             f"video {name}: the TSDF volume of {len(depth)} frames is empty (no surface seen by "
@@ -193,6 +194,26 @@ def fuse(
             "the predictions and evaluation.fusion.max_depth_ratio"
         )
     return mesh
+
+
+def in_vertex_order(mesh: o3d.t.geometry.TriangleMesh) -> o3d.geometry.TriangleMesh:
+    """The legacy mesh of ``mesh`` with its vertices sorted by (x, y, z) and its triangles by
+    their vertex ids. The voxel-block grid's parallel hashing returns the same mesh in a
+    varying order from run to run; sorted, the vertex sampling of the registration, and with
+    it every score, is the same in every run."""
+    legacy = mesh.to_legacy()
+    vertices = np.asarray(legacy.vertices)
+    order = np.lexsort(vertices.T[::-1])
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    triangles = rank[np.asarray(legacy.triangles)]
+    triangles = triangles[np.lexsort(triangles.T[::-1])]
+    ordered = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(vertices[order]), o3d.utility.Vector3iVector(triangles)
+    )
+    if legacy.has_vertex_colors():
+        ordered.vertex_colors = o3d.utility.Vector3dVector(np.asarray(legacy.vertex_colors)[order])
+    return ordered
 
 
 def orient_toward_cameras(mesh: o3d.geometry.TriangleMesh, centres: np.ndarray) -> None:
