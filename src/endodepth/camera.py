@@ -30,7 +30,7 @@ from endodepth.geometry import pixel_grid
 __all__ = [
     "CAMERA_SCHEMA",
     "Camera",
-    "check_description",
+    "read_description",
     "distort",
     "fov_mask",
     "pixel_rays",
@@ -143,7 +143,7 @@ class Camera:
 
     @classmethod
     def from_dict(cls, description: dict) -> Camera:
-        """Inverse of :meth:`to_dict` (check the description with :func:`check_description`)."""
+        """Inverse of :meth:`to_dict` (check the description with :func:`read_description`)."""
         k = description["K"]
         fov = description.get("fov", {"cu": 0.0, "cv": 0.0, "radius": np.inf})
         return cls(
@@ -159,14 +159,20 @@ class Camera:
         )
 
 
-def check_description(description: object, path: str | os.PathLike, schema: dict) -> dict:
-    """``description`` if it satisfies the JSON ``schema``, else ``ValueError`` naming ``path``
-    and the offending key."""
+def read_description(path: str | os.PathLike, schema: dict, remedy: str) -> dict:
+    """The JSON file at ``path`` if it satisfies ``schema``, else ``ValueError`` naming the file,
+    the offending key and ``remedy`` (what the user should do)."""
+    try:
+        description = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as error:
+        raise ValueError(
+            f"{path} is not a readable {schema['title']} ({error}); {remedy}"
+        ) from error
     try:
         jsonschema.validate(description, schema)
     except jsonschema.ValidationError as error:
         where = "/".join(str(key) for key in error.absolute_path) or "top level"
-        message = f"{path} is not a valid {schema['title']}: {where}: {error.message}"
+        message = f"{path} is not a valid {schema['title']}: {where}: {error.message}; {remedy}"
         raise ValueError(message) from None
     return description
 
@@ -184,11 +190,8 @@ def write_camera(path: str | os.PathLike, camera: Camera) -> None:
 
 def read_camera(path: str | os.PathLike) -> Camera:
     """Read a ``camera.json``; ``ValueError`` naming the file when it is missing or invalid."""
-    try:
-        description = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as error:
-        raise ValueError(f"{path} is not a readable camera file ({error})") from error
-    return Camera.from_dict(check_description(description, path, CAMERA_SCHEMA))
+    remedy = "rerun the stage that wrote it, or fix the file (docs/data-formats.md)"
+    return Camera.from_dict(read_description(path, CAMERA_SCHEMA, remedy))
 
 
 def distort(xy: np.ndarray, distortion: np.ndarray) -> np.ndarray:

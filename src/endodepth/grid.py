@@ -14,10 +14,8 @@ right, ``v`` down; so a resize by ``s`` maps ``u`` to ``(u + 0.5) s - 0.5``. Coo
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -26,8 +24,8 @@ from endodepth.camera import (
     CAMERA_SCHEMA,
     PIXEL_CONVENTION,
     Camera,
-    check_description,
     distort,
+    read_description,
     write_description,
 )
 
@@ -174,10 +172,5 @@ def write_grid(path: str | os.PathLike, grid: GridMapping) -> None:
 
 def read_grid(path: str | os.PathLike) -> GridMapping:
     """Read a ``grid.json``; ``ValueError`` naming the file when it is missing or invalid."""
-    try:
-        description = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as error:
-        raise ValueError(
-            f"{path} is not a readable grid file ({error}); rerun the sparse_data stage"
-        ) from error
-    return GridMapping.from_dict(check_description(description, path, GRID_SCHEMA))
+    description = read_description(path, GRID_SCHEMA, "rerun the sparse_data stage")
+    return GridMapping.from_dict(description)

@@ -14,7 +14,6 @@ views_used, boards_found, frames_read`` (:data:`CALIBRATION_SCHEMA`).
 from __future__ import annotations
 
 import itertools
-import json
 import logging
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -24,7 +23,7 @@ from typing import ClassVar
 import cv2
 import numpy as np
 
-from endodepth.camera import CAMERA_SCHEMA, Camera, check_description, write_description
+from endodepth.camera import CAMERA_SCHEMA, Camera, read_description, write_description
 from endodepth.options import StageOptions
 
 __all__ = [
@@ -249,11 +248,5 @@ def save_calibration(path: str | Path, calibration: Calibration) -> None:
 def load_calibration(path: str | Path) -> Calibration:
     """Read a calibration written by :func:`save_calibration`; ``ValueError`` naming the file
     when it is missing or invalid."""
-    try:
-        description = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as error:
-        raise ValueError(
-            f"{path} is not a calibration file ({error}); rerun the calibrate stage"
-        ) from error
-    check_description(description, path, CALIBRATION_SCHEMA)
+    description = read_description(path, CALIBRATION_SCHEMA, "rerun the calibrate stage")
     return Calibration.from_dict(description)
