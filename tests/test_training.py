@@ -89,12 +89,15 @@ def test_resumed_training_equals_an_uninterrupted_one(folders, tmp_path) -> None
         folders, tmp_path / "resumed", OPTIONS.__class__(**{**OPTIONS.__dict__, "epochs": 1})
     )
     assert list(first["epoch"]) == [0]
+    (tmp_path / "resumed" / "model.pt").unlink()  # as Snakemake does after a killed job
     history = run(folders, tmp_path / "resumed")
     assert list(history["epoch"]) == [0, 1]
     assert_same_weights(weights(tmp_path / "full"), weights(tmp_path / "resumed"))
     full = pd.read_csv(tmp_path / "full" / "training_curves.csv")
     columns = ["train_loss", "val_loss", "lr", "lambda_2"]
     pd.testing.assert_frame_equal(history[columns], full[columns])
+    model = (tmp_path / "full" / "model.pt").read_bytes()
+    assert (tmp_path / "resumed" / "model.pt").read_bytes() == model
 
 
 def test_outputs_deleted_after_a_kill_are_restored(folders, tmp_path) -> None:

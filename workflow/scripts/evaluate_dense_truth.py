@@ -2,6 +2,7 @@
 
 import logging
 
+from endodepth.atomic import atomic_path
 from endodepth.evaluation.fold import DenseTruthOptions, dense_truth_evaluation, load_truth_on_grid
 from endodepth.evaluation.prediction import PredictionOptions, load_predictions
 from endodepth.rule_log import log_to
@@ -20,5 +21,6 @@ table = dense_truth_evaluation(
     DenseTruthOptions.from_config(snakemake.params.dense_truth),
     PredictionOptions.from_config(snakemake.params.prediction),
 )
-table.to_parquet(snakemake.output[0], index=False)
+with atomic_path(snakemake.output[0]) as path:
+    table.to_parquet(path, index=False)
 logging.info("scored %d frames", table["frame"].nunique())

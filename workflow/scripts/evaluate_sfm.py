@@ -2,6 +2,7 @@
 
 import logging
 
+from endodepth.atomic import atomic_path
 from endodepth.evaluation.fold import sfm_evaluation
 from endodepth.evaluation.prediction import PredictionOptions, load_predictions
 from endodepth.rule_log import log_to
@@ -16,5 +17,6 @@ table = sfm_evaluation(
     video,
     PredictionOptions.from_config(snakemake.params.prediction),
 )
-table.to_parquet(snakemake.output[0], index=False)
+with atomic_path(snakemake.output[0]) as path:
+    table.to_parquet(path, index=False)
 logging.info("scored %d frames", table["frame"].nunique())

@@ -19,6 +19,7 @@ import numpy as np
 import open3d as o3d
 import torch
 
+from endodepth.atomic import atomic_path
 from endodepth.evaluation.metrics import depth_scaling_scale
 from endodepth.geometry import backproject
 from endodepth.learning.model import FCDenseNet, to_network_input
@@ -96,13 +97,14 @@ def predict_video(
 ) -> None:
     """Predict every registered frame of ``video`` and write the predictions ``.npz``."""
     depth = predict_depths(model, video.images, options.batch_size, device)
-    np.savez_compressed(
-        output,
-        depth=depth,
-        frame=video.frame_index,
-        frame_pos=np.arange(len(video)),
-        scale=sfm_scales(depth, video, options),
-    )
+    with atomic_path(output) as path:
+        np.savez_compressed(
+            path,
+            depth=depth,
+            frame=video.frame_index,
+            frame_pos=np.arange(len(video)),
+            scale=sfm_scales(depth, video, options),
+        )
 
 
 def load_predictions(path: str | Path) -> dict[str, np.ndarray]:

@@ -5,8 +5,10 @@ Read top to bottom as :func:`train` -> :meth:`Trainer.run_epoch` -> :func:`proce
 -> the shared network predicts both depths -> Depth Scaling -> Flow from Depth and Depth Warping
 -> SFL + DCL (eq. 12) -> SGD with momentum, a triangular cyclic learning rate and gradient
 clipping. A non-finite loss or gradient skips the step. After each epoch: validation loss on the
-validation subjects, the best checkpoint (``model.pt``, copied from ``checkpoints/best.pt``), the
-resumable checkpoint (``checkpoints/last.pt``) and the training curves.
+validation subjects, the running best (``checkpoints/best.pt``), the resumable checkpoint
+(``checkpoints/last.pt``, with the curves so far). The declared outputs (``model.pt``, a copy
+of ``best.pt``, and the curves) are written once, at the end: while training runs they do not
+exist.
 
 Every option is a field of :class:`TrainingOptions` (config section ``training:``).
 """
@@ -111,8 +113,8 @@ class TrainingOptions(StageOptions):
 class TrainingOutputs:
     """Where a fold's training writes: the declared outputs and the undeclared checkpoints.
 
-    ``checkpoint`` (last epoch, to resume) and ``best_checkpoint`` (a copy of ``model.pt`` that
-    restores it when Snakemake deleted the outputs of a killed job) are not declared outputs.
+    ``checkpoint`` (last epoch, to resume) and ``best_checkpoint`` (the running best, copied to
+    ``model`` when training ends) are not declared outputs, so they survive a killed job.
     """
 
     model: Path
@@ -583,15 +585,14 @@ class Trainer:
         )
 
     def save(self, epoch: int, val_loss: float) -> None:
-        """After an epoch: ``best.pt`` and ``model.pt`` when ``val_loss`` is the best so far,
-        then ``last.pt`` (everything :meth:`resume` restores) and the curves."""
+        """After an epoch: ``best.pt`` when ``val_loss`` is the best so far, then ``last.pt``
+        (everything :meth:`resume` restores, the curves so far included)."""
         state = {"state_dict": self.model.state_dict(), "model": self.model_config.to_dict()}
         if val_loss < self.best_val_loss:
             self.best_val_loss = val_loss
             best = state | {"epoch": epoch, "val_loss": val_loss}
             _save_atomic(best, self.outputs.best_checkpoint)
-            _copy_atomic(self.outputs.best_checkpoint, self.outputs.model)
-            log.info("epoch %d: best validation loss so far, wrote %s", epoch, self.outputs.model)
+            log.info("epoch %d: best validation loss so far, wrote %s", epoch, self.outputs.best_checkpoint)
         last = state | {
             "epoch": epoch,
             "best_val_loss": self.best_val_loss,
@@ -602,22 +603,19 @@ class Trainer:
             "history": pd.DataFrame(self.history).to_dict("list"),
         }
         _save_atomic(last, self.outputs.checkpoint)
-        _write_curves(pd.DataFrame(self.history), self.outputs)
 
     def finish(self) -> pd.DataFrame:
-        """Restore ``model.pt`` from ``best.pt`` if Snakemake deleted it, check that a model
-        exists, write the final curves and return them."""
+        """Write ``model.pt`` (a copy of ``best.pt``) and the final curves; return the curves."""
         outputs = self.outputs
-        if not outputs.model.is_file() and outputs.best_checkpoint.is_file():
-            _copy_atomic(outputs.best_checkpoint, outputs.model)
-            log.info("restored %s from %s", outputs.model, outputs.best_checkpoint)
         frame = pd.DataFrame(self.history)
-        if frame.empty or not outputs.model.is_file():
+        if frame.empty or not outputs.best_checkpoint.is_file():
             raise RuntimeError(
                 f"training wrote no model to {outputs.model}: epochs is {self.options.epochs} "
                 "and the validation loss was never finite; check the validation videos' sparse data"
             )
         _write_curves(frame, outputs)
+        _copy_atomic(outputs.best_checkpoint, outputs.model)
+        log.info("wrote %s (copy of %s)", outputs.model, outputs.best_checkpoint)
         return frame
 
 

@@ -32,7 +32,7 @@ from endodepth.synthetic.sensor import Sensor
 from endodepth.synthetic.texture import make_slopes, make_texture
 from endodepth.synthetic.trajectory import make_trajectory
 from endodepth.synthetic.truth import write_depth, write_poses
-from endodepth.video import write_video
+from endodepth.video import write_image, write_video
 
 __all__ = ["OUTPUTS", "SyntheticOptions", "subject_generators", "synthesize_subject"]
 
@@ -194,8 +194,7 @@ def synthesize_subject(
         landmarks,
     )
     with atomic_path(folder / "contact_sheet.png") as path:
-        if not cv2.imwrite(str(path), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
-            raise OSError(f"cannot write the contact sheet {path}")
+        write_image(path, sheet)
     lap("contact sheet")
     log.info(
         "%s: done in %.1f s (%s)",

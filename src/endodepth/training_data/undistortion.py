@@ -15,7 +15,6 @@ On disk (one folder per video, written by the ``undistort`` stage)::
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,8 +23,10 @@ from typing import ClassVar
 import cv2
 import numpy as np
 
+from endodepth.atomic import atomic_path
 from endodepth.camera import Camera, read_camera, undistortion_maps, write_camera
 from endodepth.options import StageOptions
+from endodepth.video import write_image
 
 __all__ = [
     "FRAME_NAME_DIGITS",
@@ -184,31 +185,29 @@ def write_undistorted(
     calibration) into ``folder``; returns the count.
 
     Writes the layout of the module docstring into a temporary sibling folder, renamed to
-    ``folder`` (which must not exist) when complete.
+    ``folder`` (which must not exist) when complete; on any failure (e.g. a full disk: every
+    write is checked) the temporary folder is removed and nothing is left at ``folder``.
     """
     folder = Path(folder)
     if folder.exists():
         raise FileExistsError(f"{folder} exists already; remove it to undistort again")
-    out = UndistortedFolder(folder.with_name(folder.name + ".tmp"))
-    if out.folder.exists():
-        shutil.rmtree(out.folder)
-    out.images.mkdir(parents=True)
     pinhole = undistorted_camera(raw)
     maps = undistortion_maps(raw, pinhole)
     count = 0
-    for index, frame in frames:
-        if frame.shape[:2] != (raw.height, raw.width):
-            raise ValueError(
-                f"frame {index} is {frame.shape[1]}x{frame.shape[0]} but the camera was "
-                f"calibrated at {raw.width}x{raw.height}"
-            )
-        image = cv2.cvtColor(undistort_frame(frame, maps), cv2.COLOR_RGB2BGR)
-        cv2.imwrite(str(out.images / frame_name(index)), image)
-        count += 1
-    mask = undistorted_fov_mask(raw_mask, maps, mask_erosion_px)
-    cv2.imwrite(str(out.mask_path), mask.astype(np.uint8) * 255)
-    write_camera(out.camera_path, pinhole)
-    out.folder.rename(folder)
+    with atomic_path(folder) as temporary:
+        out = UndistortedFolder(temporary)
+        out.images.mkdir(parents=True)
+        for index, frame in frames:
+            if frame.shape[:2] != (raw.height, raw.width):
+                raise ValueError(
+                    f"frame {index} is {frame.shape[1]}x{frame.shape[0]} but the camera was "
+                    f"calibrated at {raw.width}x{raw.height}"
+                )
+            write_image(out.images / frame_name(index), undistort_frame(frame, maps))
+            count += 1
+        mask = undistorted_fov_mask(raw_mask, maps, mask_erosion_px)
+        write_image(out.mask_path, mask.astype(np.uint8) * 255)
+        write_camera(out.camera_path, pinhole)
     return count
 
 
