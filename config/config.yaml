@@ -120,6 +120,7 @@ evaluation:
     max_depth_mm: null
   ct:
     n_points: 3000
+    landmark_tolerance_mm: 5.0
     seed: 0
 
 imlop:

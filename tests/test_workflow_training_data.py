@@ -41,10 +41,10 @@ def workdir(tmp_path_factory) -> Path:
     write_video(root / "data/blank.mp4", np.full((12, 200, 240, 3), 120, np.uint8), 10)
     (root / "data/empty.mp4").write_bytes(b"")
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
-    config |= {"videos": "config/videos.tsv", "folds": {"test": ["p1"], "validation": ["p1"]}}
+    config |= {"videos": "config/videos.tsv", "folds": {"test": ["p1"], "validation": ["p2"]}}
     config["calibration"]["min_views"] = 6
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
-    write_sheet(root, ["v1\tp1\tcam1\tdata/calib.mp4\tdata/v1.mp4"])
+    write_sheet(root, ["v1\tp1\tcam1\tdata/calib.mp4\tdata/v1.mp4", "v2\tp2\tcam1\tdata/calib.mp4\tdata/v2.mp4"])
     result = snakemake(root, "results/videos/v1/sparse_stats.tsv")
     assert result.returncode == 0, result.stderr[-3000:]
     return root
@@ -91,7 +91,7 @@ def test_new_row_runs_only_its_chain_and_bad_videos_fail_alone(workdir):
         workdir,
         [
             "v1\tp1\tcam1\tdata/calib.mp4\tdata/v1.mp4",
-            "v2\tp1\tcam1\tdata/calib.mp4\tdata/v2.mp4",
+            "v2\tp2\tcam1\tdata/calib.mp4\tdata/v2.mp4",
             "noise\tp1\tcam1\tdata/calib.mp4\tdata/noise.mp4",
             "empty\tp1\tcam1\tdata/calib.mp4\tdata/empty.mp4",
             "noboard\tp1\tcam2\tdata/blank.mp4\tdata/v2.mp4",

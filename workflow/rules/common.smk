@@ -4,15 +4,38 @@ from pathlib import Path
 
 import pandas as pd
 from snakemake.exceptions import WorkflowError
+from snakemake.logging import logger
+from snakemake.persistence import ParamsChange
 from snakemake.utils import validate
 
 from endodepth.folds import fold_videos
+from endodepth.learning.training import TrainingOptions
 
 OPTIONAL_COLUMNS = ["ct_surface", "landmarks", "truth"]
 FILE_COLUMNS = ["calibration_video", "video_file"] + OPTIONAL_COLUMNS
 
 
 validate(config, schema="../schemas/config.schema.yaml")
+
+
+def list_only_changed_params():
+    """Make ``--list-changes params`` list only outputs whose params changed.
+
+    Snakemake 9.27 iterates the files of every ``ParamsChange`` it builds, also of an empty one
+    (no change), so the command listed every output (``snakemake.persistence.ParamsChange``:
+    ``__or__`` returns the empty right operand with its files, ``__iter__`` yields them). An
+    empty change now yields no file; a real change still yields its files.
+    """
+    iterate = ParamsChange.__iter__
+
+    def changed_files(change):
+        return iterate(change) if change else iter(())
+
+    if getattr(iterate, "__name__", "") != "changed_files":
+        ParamsChange.__iter__ = changed_files
+
+
+list_only_changed_params()
 
 
 def load_video_sheet(path):
@@ -58,10 +81,50 @@ def check_folds(sheet, folds):
                 f"config folds.{role}: patients {unknown} are not in the video sheet "
                 f"{config['videos']} (known: {sorted(patients)})"
             )
+    both = sorted(set(folds["test"]) & set(folds["validation"]))
+    if both:
+        raise ValueError(
+            f"config folds: patients {both} are both test patients and validation subjects; "
+            "the validation loss selects the model, so a test patient there leaks its data into "
+            "the model selection: pick validation subjects that are never tested"
+        )
+
+
+def check_ct_columns(sheet, path):
+    """A CT evaluation needs both ct_surface and landmarks: one without the other is an error."""
+    for row in sheet.itertuples():
+        if bool(row.ct_surface) != bool(row.landmarks):
+            given, missing = (
+                ("ct_surface", "landmarks") if row.ct_surface else ("landmarks", "ct_surface")
+            )
+            raise ValueError(
+                f"{path}: video {row.video} names a {given} file but no {missing}; the CT "
+                f"evaluation needs both: add the {missing} file or remove the {given}"
+            )
+
+
+def warn_test_videos_without_ct(sheet, folds):
+    """Say loudly which test videos get no CT evaluation (no ct_surface and landmarks)."""
+    for patient in folds["test"]:
+        for video in fold_videos(sheet, patient, folds["validation"]).test:
+            if not sheet.loc[video, "ct_surface"]:
+                logger.warning(
+                    f"WARNING: test video {video} (fold_{patient}) has no ct_surface and "
+                    f"landmarks in {config['videos']}: results/fold_{patient}/eval.csv will "
+                    "hold no CT rows for it"
+                )
+
+
+def check_stage_options():
+    """Build every options class checked beyond the schema, so a bad value stops the run now."""
+    TrainingOptions.from_config(config["training"])
 
 
 videos = load_video_sheet(config["videos"])
 check_folds(videos, config["folds"])
+check_ct_columns(videos, config["videos"])
+warn_test_videos_without_ct(videos, config["folds"])
+check_stage_options()
 
 
 wildcard_constraints:

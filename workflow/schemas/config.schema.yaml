@@ -533,6 +533,11 @@ properties:
             type: integer
             default: 0
             description: Seed of the point sampling; frame f of a video uses seed + f.
+          landmark_tolerance_mm:
+            type: number
+            exclusiveMinimum: 0
+            default: 5.0
+            description: Every landmark (x_mm, y_mm, z_mm) must lie within this distance of the CT surface, else the run stops naming both files (the units rule, docs/evaluation.md; a mesh in other units than mm fails it).
   imlop:
     type: object
     additionalProperties: false

@@ -1,8 +1,13 @@
 """CT-based evaluation of one test video: IMLOP registration of the landmark frames (Fig. 4)."""
 
-import pandas as pd
-
-from endodepth.evaluation.ct import CtOptions, read_surface, write_registered_clouds
+from endodepth.atomic import atomic_path
+from endodepth.evaluation.ct import (
+    CtOptions,
+    check_ct_units,
+    read_landmarks,
+    read_surface,
+    write_registered_clouds,
+)
 from endodepth.evaluation.fold import ct_evaluation, load_truth_on_grid
 from endodepth.evaluation.imlop import ImlopOptions
 from endodepth.evaluation.prediction import load_predictions
@@ -16,14 +21,24 @@ grid = load_sparse_grid(snakemake.input.sparse)
 truth = None
 if snakemake.input.truth:
     truth = load_truth_on_grid(snakemake.input.truth[0], grid, video.frame_index)
+options = CtOptions.from_config(snakemake.params.ct)
+surface = read_surface(snakemake.input.ct_surface, threads=snakemake.threads)
+landmarks = read_landmarks(snakemake.input.landmarks)
+check_ct_units(
+    surface,
+    landmarks[["x_mm", "y_mm", "z_mm"]].to_numpy(),
+    snakemake.input.ct_surface,
+    snakemake.input.landmarks,
+    options.landmark_tolerance_mm,
+)
 table, results = ct_evaluation(
     snakemake.wildcards.video,
     predictions["depth"],
     video,
     grid,
-    read_surface(snakemake.input.ct_surface, threads=snakemake.threads),
-    pd.read_csv(snakemake.input.landmarks),
-    CtOptions.from_config(snakemake.params.ct),
+    surface,
+    landmarks,
+    options,
     ImlopOptions.from_config(snakemake.params.imlop),
     truth=truth,
 )
@@ -33,5 +48,6 @@ if not results:
         "prediction to register to the CT surface; pick landmarks in registered frames "
         f"(see results/videos/{snakemake.wildcards.video}/sparse/frames.parquet)"
     )
-table.to_parquet(snakemake.output.table, index=False)
+with atomic_path(snakemake.output.table) as path:
+    table.to_parquet(path, index=False)
 write_registered_clouds(snakemake.output.clouds, list(results), list(results.values()))

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
+import pandas as pd
 import trimesh
 from scipy import ndimage
 
@@ -28,6 +29,9 @@ from endodepth.options import StageOptions
 __all__ = [
     "CtFrameResult",
     "CtOptions",
+    "LANDMARK_COLUMNS",
+    "SURFACE_EXTENT_MM",
+    "check_ct_units",
     "evaluate_frame",
     "frame_summary",
     "initial_alignment",
@@ -35,6 +39,7 @@ __all__ = [
     "orient_surface",
     "oriented_cloud",
     "read_first_registered_cloud",
+    "read_landmarks",
     "read_surface",
     "residual_mm",
     "sample_uniform",
@@ -49,12 +54,14 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class CtOptions(StageOptions):
     """The point sampling of the CT-based evaluation (config section ``evaluation.ct``, see the
-    schema): ``n_points`` per frame, frame ``f`` of a video drawn with seed ``seed + f``."""
+    schema): ``n_points`` per frame, frame ``f`` of a video drawn with seed ``seed + f``; the
+    units check of :func:`check_ct_units` (``landmark_tolerance_mm``)."""
 
     section: ClassVar[str] = "evaluation.ct"
 
     n_points: int = 3000
     seed: int = 0
+    landmark_tolerance_mm: float = 5.0
 
 
 @dataclass(frozen=True)
@@ -92,6 +99,95 @@ def read_surface(path: str | os.PathLike, threads: int = 1) -> Surface:
     if len(mesh.faces) == 0:
         raise ValueError(f"{path}: the CT surface has no triangles; export it as a triangle mesh")
     return Surface(mesh.vertices, mesh.faces, threads)
+
+
+LANDMARK_COLUMNS = ["frame", "landmark", "u", "v", "x_mm", "y_mm", "z_mm"]
+"""Columns of a landmarks CSV (docs/evaluation.md): raw-frame pixels (u, v), CT points in mm."""
+
+SURFACE_EXTENT_MM = (5.0, 1000.0)
+"""Plausible bounding-box diagonal of a CT surface in millimetres (the units rule)."""
+
+
+def read_landmarks(path: str | os.PathLike) -> pd.DataFrame:
+    """The landmarks CSV at ``path`` with :data:`LANDMARK_COLUMNS`, checked row by row.
+
+    ``frame`` and ``landmark`` are integers >= 0, ``u, v, x_mm, y_mm, z_mm`` finite numbers and
+    every frame has at least 3 landmarks (the similarity fit needs them). A bad value raises
+    ``ValueError`` naming the file, the line (the header is line 1) and the column.
+    """
+    try:
+        raw = pd.read_csv(path, dtype=str, keep_default_na=False, skipinitialspace=True)
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path}: cannot read the landmarks CSV ({error})") from error
+    missing = [c for c in LANDMARK_COLUMNS if c not in raw.columns]
+    if missing:
+        raise ValueError(
+            f"{path}: the landmarks CSV lacks the column(s) {missing}; it needs the header "
+            f"{','.join(LANDMARK_COLUMNS)}"
+        )
+    if raw.empty:
+        raise ValueError(f"{path}: the landmarks CSV has no rows")
+    table = pd.DataFrame(
+        {column: _landmark_column(path, raw[column], column) for column in LANDMARK_COLUMNS}
+    )
+    counts = table.groupby("frame").size()
+    few = counts[counts < 3]
+    if len(few):
+        raise ValueError(
+            f"{path}: frames {few.index.tolist()} have fewer than 3 landmarks; the similarity "
+            "to the CT needs at least 3 per frame"
+        )
+    return table
+
+
+def _landmark_column(path: str | os.PathLike, values: pd.Series, column: str) -> np.ndarray:
+    """One column of a landmarks CSV as numbers; raise naming the first bad row."""
+    integer = column in ("frame", "landmark")
+    numbers = pd.to_numeric(values, errors="coerce").to_numpy(np.float64)
+    bad = ~np.isfinite(numbers)
+    if integer:
+        bad |= (numbers < 0) | (numbers != np.round(numbers))
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        kind = "an integer >= 0" if integer else "a finite number"
+        raise ValueError(
+            f"{path}: line {row + 2} (data row {row + 1}), column {column}: {values.iloc[row]!r} "
+            f"is not {kind}; fix the row or remove it"
+        )
+    return numbers.astype(np.int64) if integer else numbers
+
+
+def check_ct_units(
+    surface: Surface,
+    ct_points: np.ndarray,
+    surface_path: str | os.PathLike,
+    landmarks_path: str | os.PathLike,
+    tolerance_mm: float,
+) -> None:
+    """The units rule: CT surface and landmarks in millimetres, landmarks on the surface.
+
+    Raises ``ValueError`` naming the files when the surface's bounding-box diagonal is outside
+    :data:`SURFACE_EXTENT_MM` (a mesh in metres or micrometres) or a landmark ``ct_points: (L,
+    3)`` lies farther than ``tolerance_mm`` from the surface (mesh and landmarks in different
+    units or frames).
+    """
+    extent = float(np.linalg.norm(np.ptp(surface.vertices, axis=0)))
+    low, high = SURFACE_EXTENT_MM
+    if not low <= extent <= high:
+        raise ValueError(
+            f"{surface_path}: the CT surface is {extent:.4g} units across (bounding-box "
+            f"diagonal), outside {low:g}..{high:g} mm: CT surfaces must be in millimetres; "
+            "rescale the mesh (e.g. x1000 from metres, x0.001 from micrometres)"
+        )
+    distances = surface.distance(ct_points)
+    far = int(np.argmax(distances))
+    if distances[far] > tolerance_mm:
+        raise ValueError(
+            f"{landmarks_path}: landmark row {far + 1} lies {distances[far]:.4g} mm from the CT "
+            f"surface {surface_path} (tolerance {tolerance_mm:g} mm, evaluation.ct."
+            "landmark_tolerance_mm): surface and landmarks must both be in millimetres, in the "
+            "same CT frame"
+        )
 
 
 def oriented_cloud(

@@ -32,7 +32,12 @@ import pandas as pd
 import torch
 
 from endodepth.atomic import atomic_path
-from endodepth.learning.device import autocast_context, resolve_autocast, resolve_device
+from endodepth.learning.device import (
+    autocast_context,
+    check_device_name,
+    resolve_autocast,
+    resolve_device,
+)
 from endodepth.learning.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
 from endodepth.learning.losses import (
     DepthConsistencyLoss,
@@ -96,6 +101,22 @@ class TrainingOptions(StageOptions):
     autocast: str = "auto"
     num_workers: int = 1
     log_every_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        """Checks the JSON schema cannot express (config validated at the edge: the workflow
+        builds these options when it starts)."""
+        low, high = self.frame_interval
+        if low > high:
+            raise ValueError(
+                f"config training.frame_interval is [{low}, {high}]: it is [min, max] of |j - k|, "
+                "so min must not exceed max (paper: [5, 30])"
+            )
+        if self.lr_min > self.lr_max:
+            raise ValueError(
+                f"config training: lr_min ({self.lr_min}) exceeds lr_max ({self.lr_max}); the "
+                "cyclic learning rate runs from lr_min up to lr_max (paper: 1e-4 to 1e-3)"
+            )
+        check_device_name(self.device)
 
     def to_dict(self) -> dict:
         values = asdict(self)
