@@ -406,7 +406,7 @@ def workdir(tmp_path_factory) -> Path:
 def dry_run_with(workdir: Path, name: str, config: dict) -> subprocess.CompletedProcess:
     path = workdir / "config" / f"{name}.yaml"
     path.write_text(yaml.safe_dump(config))
-    return snakemake(workdir, "-n", "--configfile", str(path), "results/videos/v1/undistorted")
+    return snakemake(workdir, "-n", "results/videos/v1/undistorted", "--configfile", str(path))
 
 
 def failed_with(result: subprocess.CompletedProcess, *patterns: str) -> None:

@@ -44,7 +44,10 @@ def workdir(tmp_path_factory) -> Path:
     config |= {"videos": "config/videos.tsv", "folds": {"test": ["p1"], "validation": ["p2"]}}
     config["calibration"]["min_views"] = 6
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
-    write_sheet(root, ["v1\tp1\tcam1\tdata/calib.mp4\tdata/v1.mp4", "v2\tp2\tcam1\tdata/calib.mp4\tdata/v2.mp4"])
+    write_sheet(
+        root,
+        ["v1\tp1\tcam1\tdata/calib.mp4\tdata/v1.mp4", "v2\tp2\tcam1\tdata/calib.mp4\tdata/v2.mp4"],
+    )
     result = snakemake(root, "results/videos/v1/sparse_stats.tsv")
     assert result.returncode == 0, result.stderr[-3000:]
     return root

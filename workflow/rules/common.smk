@@ -95,7 +95,9 @@ def check_ct_columns(sheet, path):
     for row in sheet.itertuples():
         if bool(row.ct_surface) != bool(row.landmarks):
             given, missing = (
-                ("ct_surface", "landmarks") if row.ct_surface else ("landmarks", "ct_surface")
+                ("ct_surface", "landmarks")
+                if row.ct_surface
+                else ("landmarks", "ct_surface")
             )
             raise ValueError(
                 f"{path}: video {row.video} names a {given} file but no {missing}; the CT "

@@ -613,7 +613,11 @@ class Trainer:
             self.best_val_loss = val_loss
             best = state | {"epoch": epoch, "val_loss": val_loss}
             _save_atomic(best, self.outputs.best_checkpoint)
-            log.info("epoch %d: best validation loss so far, wrote %s", epoch, self.outputs.best_checkpoint)
+            log.info(
+                "epoch %d: best validation loss so far, wrote %s",
+                epoch,
+                self.outputs.best_checkpoint,
+            )
         last = state | {
             "epoch": epoch,
             "best_val_loss": self.best_val_loss,
