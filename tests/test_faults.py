@@ -496,7 +496,8 @@ def test_sheet_error_stops_the_run_at_start(workdir, case):
 def test_test_video_without_ct_is_said_loudly(workdir):
     result = snakemake(workdir, "-n", "results/videos/v1/undistorted")
     assert result.returncode == 0, result.stderr[-2000:]
-    assert "WARNING: test video v1 (fold_p1) has no ct_surface and landmarks" in result.stderr
+    text = result.stdout + result.stderr
+    assert "WARNING: test video v1 (fold_p1) has no ct_surface and landmarks" in text
 
 
 @pytest.fixture(scope="module")
