@@ -5,16 +5,18 @@ from __future__ import annotations
 from pathlib import Path
 
 import pandas as pd
+import yaml
 
 from endodepth.folds import Fold, fold_videos
+from endodepth.sheets import read_sheet
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def video_sheet(config: dict) -> pd.DataFrame:
-    """The config's video sheet, indexed by video id."""
-    sheet = pd.read_csv(ROOT / config["videos"], sep="\t", dtype=str, keep_default_na=False)
-    return sheet.set_index("video", drop=False)
+    """The config's video sheet, indexed by video id, read as the workflow reads it."""
+    schema = yaml.safe_load((ROOT / "workflow/schemas/videos.schema.yaml").read_text())
+    return read_sheet(ROOT / config["videos"], schema, "videos")
 
 
 def first_fold(config: dict) -> Fold:

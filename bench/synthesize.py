@@ -20,7 +20,6 @@ from pathlib import Path  # noqa: E402
 
 import yaml  # noqa: E402
 
-from endodepth.synthetic.checkerboard import Board  # noqa: E402
 from endodepth.synthetic.dataset import SyntheticOptions, synthesize_subject  # noqa: E402
 
 
@@ -30,12 +29,9 @@ def main() -> None:
         (Path(__file__).resolve().parents[1] / "config/config.yaml").read_text()
     )
     config = SyntheticOptions.from_config(config_file["synthetic"])
-    board = config_file["calibration"]["board"]
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
-        seconds = synthesize_subject(
-            subject, config, Board(tuple(board["inner_corners"]), board["square_mm"]), folder
-        )
+        seconds = synthesize_subject(subject, config, folder)
         total = time.perf_counter() - start
         sizes = {
             p.relative_to(folder): p.stat().st_size for p in Path(folder).rglob("*") if p.is_file()

@@ -1,6 +1,7 @@
 # Default configuration: the embedded synthetic dataset, sized for a 2-core CPU.
 # Every key is documented in workflow/schemas/config.schema.yaml.
 videos: config/videos.tsv
+cameras: config/cameras.tsv
 
 folds:
   test: [patient4]
@@ -19,11 +20,11 @@ synthetic:
   landmark_pixel_noise_px: 1.5
   landmark_surface_noise_mm: 0.5
   landmark_max_depth_ratio: 2.5
-
-calibration:
   board:
     inner_corners: [9, 6]
     square_mm: 2.0
+
+calibration:
   detector: classic
   frame_step: 1
   min_views: 8
@@ -35,6 +36,7 @@ undistort:
   frame_step: 1
   mask_threshold: 12
   mask_erosion_px: 3
+  processing_width: null
 
 sfm:
   peak_threshold: 0.004

@@ -3,6 +3,7 @@
 #     snakemake --configfile config/paper.yaml results/fold_patient4/eval.csv
 # Every key is documented in workflow/schemas/config.schema.yaml.
 videos: config/videos.tsv
+cameras: config/cameras.tsv
 
 folds:
   test: [patient4]
@@ -21,11 +22,11 @@ synthetic:
   landmark_pixel_noise_px: 1.5
   landmark_surface_noise_mm: 0.5
   landmark_max_depth_ratio: 2.5
-
-calibration:
   board:
     inner_corners: [9, 6]
     square_mm: 2.0
+
+calibration:
   detector: classic
   frame_step: 1
   min_views: 8
@@ -37,6 +38,7 @@ undistort:
   frame_step: 1
   mask_threshold: 12
   mask_erosion_px: 3
+  processing_width: null
 
 sfm:
   peak_threshold: 0.004

@@ -1,4 +1,5 @@
-"""Checkerboard calibration: rendered boards with a known lens, and real capsule-endoscope photos."""
+"""Calibration: rendered boards with a known lens, real capsule-endoscope photos (a folder of
+photos read as a frame folder), and known intrinsics without a board."""
 
 import os
 from pathlib import Path
@@ -8,27 +9,30 @@ import numpy as np
 import pytest
 from training_data_scene import CAMERA, board_poses, render_checkerboard
 
-from endodepth.camera import fov_mask, project_points, undistort_pixels
+from endodepth.camera import Camera, fov_mask, project_points, undistort_pixels
 from endodepth.geometry import transform
 from endodepth.training_data.calibration import (
-    BoardOptions,
     CalibrationError,
     CalibrationOptions,
+    Checkerboard,
     board_points,
     calibrate_camera,
     find_board,
+    known_calibration,
     load_calibration,
     save_calibration,
 )
+from endodepth.video import iter_frames
 
 # Shared data beside the repository (../shared), or where ENDODEPTH_SHARED points.
 SHARED = Path(os.environ.get("ENDODEPTH_SHARED", Path(__file__).resolve().parents[2] / "shared"))
 MIROCAM = SHARED / "data" / "endoslam_capsule_calib" / "MiroCam"
+BOARD = Checkerboard((9, 6), 2.0)
 
 
 @pytest.fixture(scope="module")
 def rendered_calibration():
-    return calibrate_camera(render_checkerboard(30, seed=3), CalibrationOptions(min_views=5))
+    return calibrate_camera(render_checkerboard(30, seed=3), BOARD, CalibrationOptions(min_views=5))
 
 
 def test_recovers_rendered_intrinsics(rendered_calibration):
@@ -60,9 +64,12 @@ def test_undistortion_matches_the_true_lens(rendered_calibration):
     reason=f"real calibration photos not found at {MIROCAM} (set ENDODEPTH_SHARED)",
 )
 def test_real_capsule_photos_against_the_makers_matlab_result():
-    images = [cv2.imread(str(p)) for p in sorted(MIROCAM.glob("*.jpg"))]
+    photos = list(iter_frames(MIROCAM))  # pad_Mirocam_calib_2mm__1.jpg .. __10.jpg
+    assert [index for index, _ in photos] == list(range(1, 11))
     c = calibrate_camera(
-        images, CalibrationOptions(board=BoardOptions((7, 6), 2.0), min_views=8, detector="sb")
+        (image for _, image in photos),
+        Checkerboard((7, 6), 2.0),
+        CalibrationOptions(min_views=8, detector="sb"),
     )
     assert c.boards_found == 10
     # MATLAB pinhole result (SOURCE.txt): fx 159.59, fy 159.22, cx 160.93, cy 162.17 (0-based).
@@ -89,7 +96,7 @@ def test_corners_are_subpixel_accurate(detector):
 def test_too_few_boards_names_the_video_and_the_counts():
     frames = list(render_checkerboard(3, seed=1)) + [np.full((200, 240, 3), 90, np.uint8)] * 4
     with pytest.raises(CalibrationError, match=r"calib\.mp4: .* found in 3 of 7 frames, .*8"):
-        calibrate_camera(frames, CalibrationOptions(min_views=8), source="calib.mp4")
+        calibrate_camera(frames, BOARD, CalibrationOptions(min_views=8), source="calib.mp4")
 
 
 def test_json_round_trip(rendered_calibration, tmp_path):
@@ -101,3 +108,11 @@ def test_json_round_trip(rendered_calibration, tmp_path):
     (tmp_path / "bad.json").write_text("{}")
     with pytest.raises(ValueError, match="bad.json is not a valid calibration file"):
         load_calibration(tmp_path / "bad.json")
+
+
+def test_known_intrinsics_round_trip_without_fit_figures(tmp_path):
+    camera = Camera(width=320, height=240, fx=200.0, fy=201.0, cx=160.5, cy=119.0)
+    save_calibration(tmp_path / "calibration.json", known_calibration(camera))
+    loaded = load_calibration(tmp_path / "calibration.json")
+    assert loaded.camera == camera
+    assert (loaded.rms_px, loaded.views_used, loaded.boards_found) == (None, None, None)

@@ -1,11 +1,15 @@
 """The radial-tangential camera model against OpenCV (projectPoints, undistortPoints,
-initUndistortRectifyMap) and the camera.json contract (round trip, schema)."""
+initUndistortRectifyMap), the camera.json contract (round trip, schema), the intrinsics file
+(YAML and JSON, validation) and the resize rule against a resized rendered checkerboard."""
 
 import json
+from dataclasses import replace
 
 import cv2
 import numpy as np
 import pytest
+import yaml
+from training_data_scene import board_poses, render_checkerboard
 
 from endodepth.camera import (
     Camera,
@@ -14,11 +18,15 @@ from endodepth.camera import (
     pixel_rays,
     project_points,
     read_camera,
+    read_intrinsics,
+    scaled_camera,
     undistort,
     undistort_pixels,
     undistortion_maps,
     write_camera,
 )
+from endodepth.geometry import transform
+from endodepth.training_data.calibration import board_points, find_board
 
 CAMERA = Camera(
     width=320,
@@ -167,3 +175,87 @@ def test_strong_barrel_distortion_is_monotonic(k1):
     radius = np.linspace(0.0, 3.0, 2000)
     distorted = distort(np.stack([radius, np.zeros_like(radius)], -1), [k1, k2, 0, 0, 0])[:, 0]
     assert (np.diff(distorted) > 0).all()
+
+
+INTRINSICS = {
+    "width": 1920,
+    "height": 1080,
+    "fx": 677.171,
+    "fy": 677.171,
+    "cx": 872.127,
+    "cy": 471.918,
+    "distortion": [-0.1, 0.02, 0.001, 0.0],
+}
+
+
+def test_intrinsics_file_in_yaml_and_json_gives_the_camera(tmp_path):
+    (tmp_path / "scope.yaml").write_text(
+        "# known intrinsics\nwidth: 1920\nheight: 1080\nfx: 677.171\nfy: 677.171\n"
+        "cx: 872.127\ncy: 471.918\ndistortion: [-0.1, 0.02, 0.001, 0.0]\n"
+    )
+    (tmp_path / "scope.json").write_text(json.dumps(INTRINSICS))
+    for name in ["scope.yaml", "scope.json"]:
+        camera = read_intrinsics(tmp_path / name)
+        assert (camera.width, camera.height) == (1920, 1080)
+        np.testing.assert_array_equal(
+            camera.K, [[677.171, 0, 872.127], [0, 677.171, 471.918], [0, 0, 1]]
+        )
+        assert camera.distortion == (-0.1, 0.02, 0.001, 0.0, 0.0)  # k3 = 0 when four are given
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"fx": None}, "top level: 'fx' is a required property"),
+        ({"fy": -677.0}, "fy: -677.0 is less than or equal to the minimum of 0"),
+        ({"cx": -3.0}, "cx: -3.0 is less than the minimum of 0"),
+        ({"cy": 1200.0}, "cy = 1200.0 lies outside the image"),
+        ({"width": 0}, "width: 0 is less than the minimum of 1"),
+        ({"distortion": [0.1]}, "distortion: .* is too short"),
+        ({"k1": 0.1}, "Additional properties are not allowed"),
+    ],
+)
+def test_bad_intrinsics_file_is_rejected_naming_the_file_and_value(tmp_path, change, message):
+    values = {k: v for k, v in (INTRINSICS | change).items() if v is not None}
+    path = tmp_path / "scope.yaml"
+    path.write_text(yaml.safe_dump(values))
+    with pytest.raises(ValueError, match=f"scope.yaml is not a valid intrinsics file: .*{message}"):
+        read_intrinsics(path)
+    path.write_text("width: [unclosed")
+    with pytest.raises(ValueError, match="scope.yaml is not a readable intrinsics file"):
+        read_intrinsics(path)
+
+
+BIG = Camera(
+    width=960,
+    height=800,
+    fx=600.0,
+    fy=604.0,
+    cx=485.2,
+    cy=394.4,
+    distortion=(-0.22, 0.05, 0.001, -0.0005, 0.0),
+    fov_centre=(480.0, 400.0),
+    fov_radius=472.0,
+)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_scaled_camera_predicts_the_corners_of_a_resized_checkerboard(seed):
+    """Independent reference: a board rendered at 960x800 through the lens, resized by
+    cv2.resize to 240x200; OpenCV's corners there lie where the scaled camera projects them
+    (0.04-0.06 px median), and the rule without the half-pixel terms misses by ~0.5 px."""
+    frame = render_checkerboard(1, seed=seed, camera=BIG)[0]
+    small = cv2.resize(frame, (240, 200), interpolation=cv2.INTER_AREA)
+    corners = find_board(small, (9, 6))
+    assert corners is not None
+    points = transform(board_poses(1, seed, (9, 6), 2.0)[0], board_points((9, 6), 2.0))
+
+    def median_error(camera):
+        uv, _ = project_points(points, camera)
+        errors = [np.linalg.norm(c - uv, axis=1) for c in (corners, corners[::-1])]
+        return min(np.median(e) for e in errors)  # the board is symmetric
+
+    scaled = scaled_camera(BIG, 240, 200)
+    assert (scaled.width, scaled.height, scaled.distortion) == (240, 200, BIG.distortion)
+    assert median_error(scaled) < 0.15
+    assert median_error(replace(scaled, cx=BIG.cx / 4, cy=BIG.cy / 4)) > 0.3

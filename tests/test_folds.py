@@ -24,3 +24,15 @@ def test_every_video_is_in_exactly_one_part_of_each_fold():
         fold = fold_videos(SHEET, patient, ["c1"])
         parts = fold.training + fold.validation + fold.test
         assert sorted(parts) == sorted(SHEET["video"])
+
+
+def test_inference_only_videos_never_train_or_validate():
+    sheet = SHEET.assign(role=["train"] * 6)
+    sheet.loc[len(sheet)] = {"video": "p9a", "patient": "p9", "role": "inference"}
+    sheet.loc[len(sheet)] = {"video": "c1c", "patient": "c1", "role": "inference"}
+    sheet.loc[len(sheet)] = {"video": "p2c", "patient": "p2", "role": "inference"}
+    for patient in ["p1", "p3"]:
+        fold = fold_videos(sheet, patient, ["c1"])
+        assert fold == fold_videos(SHEET, patient, ["c1"])  # adding them changes no fold
+    assert fold_videos(sheet, "p2", ["c1"]).test == ["p2a", "p2b", "p2c"]  # tested in its fold
+    assert fold_videos(sheet, "p9", ["c1"]).training == ["p1a", "p2a", "p2b", "p3a"]

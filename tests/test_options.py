@@ -21,8 +21,9 @@ from endodepth.evaluation.imlop import ImlopOptions
 from endodepth.evaluation.prediction import PredictionOptions
 from endodepth.learning.model import ModelOptions
 from endodepth.learning.training import TrainingOptions
+from endodepth.synthetic.checkerboard import Board
 from endodepth.synthetic.dataset import SyntheticOptions
-from endodepth.training_data.calibration import BoardOptions, CalibrationOptions
+from endodepth.training_data.calibration import CalibrationOptions
 from endodepth.training_data.point_filter import PointFilterOptions
 from endodepth.training_data.sfm import SfmOptions
 from endodepth.training_data.sparse_data import SparseDataOptions
@@ -35,8 +36,8 @@ OPTIONS = {
     cls.section: cls
     for cls in [
         SyntheticOptions,
+        Board,
         CalibrationOptions,
-        BoardOptions,
         UndistortionOptions,
         SfmOptions,
         PointFilterOptions,
@@ -145,14 +146,15 @@ def test_configs_validate_and_state_the_defaults_but_for_the_listed_overrides(na
 
 
 def test_an_unknown_key_is_named_with_its_section():
-    with pytest.raises(ValueError, match=r"calibration\.board: unknown key\(s\) \['square'\]"):
-        CalibrationOptions.from_config({"board": {"square": 2.0}})
+    with pytest.raises(ValueError, match=r"synthetic\.board: unknown key\(s\) \['square'\]"):
+        SyntheticOptions.from_config({"board": {"square": 2.0}})
     with pytest.raises(ValueError, match=r"config section visibility: .*'ranges'"):
         VisibilityOptions.from_config({"ranges": 30})
 
 
 def test_from_config_gives_tuples_and_nested_options():
-    options = CalibrationOptions.from_config({"board": {"inner_corners": [7, 6]}, "min_views": 5})
-    assert options.board == BoardOptions(inner_corners=(7, 6))
-    assert options.min_views == 5 and options.detector == "classic"
+    options = SyntheticOptions.from_config({"board": {"inner_corners": [7, 6]}, "frames": 50})
+    assert options.board == Board(inner_corners=(7, 6))
+    assert options.frames == 50 and options.width == 320
+    assert CalibrationOptions.from_config({"min_views": 5}).detector == "classic"
     assert TrainingOptions.from_config({"frame_interval": [2, 6]}).frame_interval == (2, 6)

@@ -14,7 +14,6 @@ from endodepth.camera import fov_mask, pixel_rays, project_points
 from endodepth.geometry import invert, rotation_angle_deg, transform
 from endodepth.poses import POSE_COLUMNS
 from endodepth.synthetic.anatomy import make_anatomy
-from endodepth.synthetic.checkerboard import Board
 from endodepth.synthetic.dataset import (
     OUTPUTS,
     SyntheticOptions,
@@ -31,7 +30,6 @@ from endodepth.synthetic.truth import read_truth
 from endodepth.video import read_frames
 
 SMALL = SyntheticOptions(frames=30, width=160, height=144, calibration_frames=8, landmark_frames=5)
-BOARD = Board((9, 6), 2.0)
 SUBJECTS = ["patient1", "patient2", "patient3", "patient4", "patient5", "cadaver1"]
 
 
@@ -42,12 +40,12 @@ def all_files(folder):
 @pytest.fixture(scope="module")
 def small_subject(tmp_path_factory):
     folder = tmp_path_factory.mktemp("patient1")
-    synthesize_subject("patient1", SMALL, BOARD, folder)
+    synthesize_subject("patient1", SMALL, folder)
     return folder
 
 
 def test_same_seed_gives_byte_identical_files(small_subject, tmp_path):
-    synthesize_subject("patient1", SMALL, BOARD, tmp_path)
+    synthesize_subject("patient1", SMALL, tmp_path)
     files = all_files(small_subject)
     assert files == all_files(tmp_path)
     assert {str(f) for f in files} >= set(OUTPUTS) | {"truth/depth.npz", "truth/poses.parquet"}

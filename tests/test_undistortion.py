@@ -1,18 +1,23 @@
-"""Undistortion and field-of-view mask against the project's lens model (endodepth.camera)."""
+"""Undistortion and field-of-view mask against the project's lens model (endodepth.camera); the
+already-undistorted path, a given mask and the processing resolution."""
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 from training_data_scene import CAMERA, render_terrain
 
-from endodepth.camera import Camera, fov_mask, project_points, undistortion_maps
+from endodepth.camera import Camera, fov_mask, project_points, scaled_camera, undistortion_maps
 from endodepth.training_data.undistortion import (
     UndistortionOptions,
     frame_from_name,
     frame_name,
+    processing_camera,
     raw_fov_mask,
+    read_fov_mask,
     read_undistorted,
+    to_processing,
     undistorted_camera,
     undistorted_fov_mask,
     write_undistorted,
@@ -90,3 +95,48 @@ def test_wrong_frame_size_and_missing_folder_are_explained(frames, tmp_path):
         write_undistorted(tmp_path / "u", [(0, frames[0][::2, ::2])], LENS, fov_mask(CAMERA), 2)
     with pytest.raises(FileNotFoundError, match="rerun the undistort stage"):
         read_undistorted(tmp_path / "missing")
+
+
+def test_frames_without_distortion_are_written_unchanged_with_the_given_mask(frames, tmp_path):
+    pinhole = Camera.pinhole(CAMERA.K, CAMERA.width, CAMERA.height)
+    mask = np.zeros((CAMERA.height, CAMERA.width), bool)
+    mask[20:180, 30:200] = True  # a given mask, unlike anything computed from the frames
+    cv2.imwrite(str(tmp_path / "mask.png"), mask.astype(np.uint8) * 255)
+    given = read_fov_mask(tmp_path / "mask.png", pinhole, pinhole)
+    write_undistorted(tmp_path / "u", enumerate(frames[:3]), pinhole, given, 0)
+    folder = read_undistorted(tmp_path / "u")
+    for index in range(3):
+        np.testing.assert_array_equal(folder.read_image(frame_name(index)), frames[index])
+    np.testing.assert_array_equal(folder.mask(), mask)
+    assert folder.camera() == pinhole
+
+
+def test_processing_resolution_resizes_frames_and_camera(frames, tmp_path):
+    camera = processing_camera(LENS, 120)
+    assert (camera.width, camera.height) == (120, 100)
+    assert camera == scaled_camera(LENS, 120, 100)
+    assert processing_camera(LENS, None) == LENS
+    small = [to_processing(i, f, LENS, camera, "v.mp4") for i, f in enumerate(frames[:2])]
+    np.testing.assert_array_equal(
+        small[1], cv2.resize(frames[1], (120, 100), interpolation=cv2.INTER_AREA)
+    )
+    write_undistorted(tmp_path / "u", enumerate(small), camera, raw_fov_mask(small, 12), 1)
+    folder = read_undistorted(tmp_path / "u")
+    assert folder.camera() == undistorted_camera(camera)
+    assert folder.mask().shape == (100, 120) and folder.read_image(frame_name(1)).shape[:2] == (
+        100,
+        120,
+    )
+
+
+def test_wrong_sizes_of_frames_and_masks_are_named(frames, tmp_path):
+    with pytest.raises(ValueError, match=r"v\.mp4: frame 4 is 120x100 but its camera is 240x200"):
+        to_processing(4, frames[0][::2, ::2], LENS, LENS, "v.mp4")
+    cv2.imwrite(str(tmp_path / "mask.png"), np.full((100, 120), 255, np.uint8))
+    with pytest.raises(
+        ValueError, match=r"mask\.png is 120x100 but the camera's frames are 240x200"
+    ):
+        read_fov_mask(tmp_path / "mask.png", LENS, LENS)
+    (tmp_path / "junk.png").write_bytes(b"not an image")
+    with pytest.raises(ValueError, match=r"junk\.png cannot be read"):
+        read_fov_mask(tmp_path / "junk.png", LENS, LENS)

@@ -33,15 +33,22 @@ def tiny_config() -> dict:
 
 
 def sheet() -> str:
-    columns = ["video", "patient", "camera", "calibration_video", "video_file"]
-    columns += ["ct_surface", "landmarks", "truth"]
+    columns = ["video", "patient", "camera", "video_file", "ct_surface", "landmarks", "truth"]
     lines = ["\t".join(columns)]
     for subject in SUBJECTS:
         folder = f"results/synthetic/{subject}"
-        files = ["calibration.mp4", "video.mp4", "ct_surface.ply", "landmarks.csv", "truth"]
+        files = ["video.mp4", "ct_surface.ply", "landmarks.csv", "truth"]
         lines.append(
             "\t".join([subject, subject, f"scope_{subject}"] + [f"{folder}/{f}" for f in files])
         )
+    return "\n".join(lines) + "\n"
+
+
+def camera_sheet() -> str:
+    lines = ["camera\tcalibration\tboard_columns\tboard_rows\tsquare_mm"]
+    for subject in SUBJECTS:
+        calibration = f"results/synthetic/{subject}/calibration.mp4"
+        lines.append(f"scope_{subject}\t{calibration}\t9\t6\t2.0")
     return "\n".join(lines) + "\n"
 
 
@@ -53,6 +60,7 @@ def workdir(tmp_path_factory) -> Path:
     config = tiny_config() | {"videos": "config/videos.tsv"}
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
     (root / "config/videos.tsv").write_text(sheet())
+    (root / "config/cameras.tsv").write_text(camera_sheet())
     result = snakemake(root, "results/fold_p3/eval.csv", "results/report/report.md")
     assert result.returncode == 0, result.stderr[-4000:]
     return root

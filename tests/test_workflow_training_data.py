@@ -1,12 +1,14 @@
 """End-to-end: the six training-data rules on a tiny rendered config, with the real pycolmap.
 
 Checks the outputs, that a new sheet row runs only its own chain, that a parameter change
-reruns its stage and what follows only, and that bad videos stop only their own jobs with a
-message naming the file and the cause (``--keep-going`` finishes the rest).
+reruns its stage and what follows only, and that bad input (videos, frame folders, intrinsics
+files, masks, segments) stops only its own jobs with a message naming the file and the cause
+(``--keep-going`` finishes the rest).
 """
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
@@ -18,7 +20,14 @@ from endodepth.training_data.sparse_video import load_sparse_video
 from endodepth.video import write_video
 
 STAGES = ["undistort", "sfm", "filter_points", "smooth_visibility", "sparse_data"]
-SHEET_HEADER = "video\tpatient\tcamera\tcalibration_video\tvideo_file\n"
+SHEET_HEADER = "video\tpatient\tcamera\tvideo_file\tstart\tend\n"
+CAMERAS = [
+    "camera\tcalibration\tboard_columns\tboard_rows\tsquare_mm\tintrinsics\tfov_mask",
+    "cam1\tdata/calib.mp4\t9\t6\t2.0\t\t",
+    "cam2\tdata/blank.mp4\t9\t6\t2.0\t\t",
+    "negative\t\t\t\t\tdata/negative.yaml\t",
+    "badmask\tdata/calib.mp4\t9\t6\t2.0\t\tdata/small_mask.png",
+]
 
 pytestmark = pytest.mark.slow
 
@@ -40,11 +49,19 @@ def workdir(tmp_path_factory) -> Path:
     write_video(root / "data/calib.mp4", render_checkerboard(20, seed=2), 10)
     write_video(root / "data/blank.mp4", np.full((12, 200, 240, 3), 120, np.uint8), 10)
     (root / "data/empty.mp4").write_bytes(b"")
+    (root / "data/no_images").mkdir()
+    (root / "data/mixed").mkdir()
+    for index, width in enumerate([240, 240, 200]):
+        cv2.imwrite(str(root / f"data/mixed/{index:04d}.png"), np.zeros((200, width, 3), np.uint8))
+    negative = {"width": 240, "height": 200, "fx": -150.0, "fy": 151.0, "cx": 121.3, "cy": 98.6}
+    (root / "data/negative.yaml").write_text(yaml.safe_dump(negative | {"distortion": [0] * 5}))
+    cv2.imwrite(str(root / "data/small_mask.png"), np.full((100, 120), 255, np.uint8))
+    (root / "config/cameras.tsv").write_text("\n".join(CAMERAS) + "\n")
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
     config |= {"videos": "config/videos.tsv", "folds": {"test": ["p1"], "validation": ["p1"]}}
     config["calibration"]["min_views"] = 6
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
-    write_sheet(root, ["v1\tp1\tcam1\tdata/calib.mp4\tdata/v1.mp4"])
+    write_sheet(root, ["v1\tp1\tcam1\tdata/v1.mp4\t\t"])
     result = snakemake(root, "results/videos/v1/sparse_stats.tsv")
     assert result.returncode == 0, result.stderr[-3000:]
     return root
@@ -90,11 +107,16 @@ def test_new_row_runs_only_its_chain_and_bad_videos_fail_alone(workdir):
     write_sheet(
         workdir,
         [
-            "v1\tp1\tcam1\tdata/calib.mp4\tdata/v1.mp4",
-            "v2\tp1\tcam1\tdata/calib.mp4\tdata/v2.mp4",
-            "noise\tp1\tcam1\tdata/calib.mp4\tdata/noise.mp4",
-            "empty\tp1\tcam1\tdata/calib.mp4\tdata/empty.mp4",
-            "noboard\tp1\tcam2\tdata/blank.mp4\tdata/v2.mp4",
+            "v1\tp1\tcam1\tdata/v1.mp4\t\t",
+            "v2\tp1\tcam1\tdata/v2.mp4\t\t",
+            "noise\tp1\tcam1\tdata/noise.mp4\t\t",
+            "empty\tp1\tcam1\tdata/empty.mp4\t\t",
+            "noboard\tp1\tcam2\tdata/v2.mp4\t\t",
+            "noimages\tp1\tcam1\tdata/no_images\t\t",
+            "mixed\tp1\tcam1\tdata/mixed\t\t",
+            "negative\tp1\tnegative\tdata/v2.mp4\t\t",
+            "badmask\tp1\tbadmask\tdata/v2.mp4\t\t",
+            "outside\tp1\tcam1\tdata/v2.mp4\t10\t30",
         ],
     )
     v1_outputs = sorted((workdir / "results/videos/v1").rglob("*"))
@@ -105,12 +127,28 @@ def test_new_row_runs_only_its_chain_and_bad_videos_fail_alone(workdir):
     assert "rule calibrate:" not in planned.stdout
     assert planned.stdout.count("wildcards: video=v2") == len(STAGES)
     assert "video=v1" not in planned.stdout
-    bad = [f"results/videos/{v}/sparse_stats.tsv" for v in ["noise", "empty", "noboard"]]
+    bad_videos = ["noise", "empty", "noboard", "noimages", "mixed", "negative", "badmask"]
+    bad_videos += ["outside"]
+    bad = [f"results/videos/{v}/sparse_stats.tsv" for v in bad_videos]
     result = snakemake(workdir, "--keep-going", *targets, *bad)
     assert result.returncode != 0
     assert (workdir / "results/videos/v2/sparse_stats.tsv").is_file()
-    for video in ["noise", "empty", "noboard"]:
+    for video in bad_videos:
         assert not (workdir / f"results/videos/{video}/sparse_stats.tsv").exists()
+        assert not (workdir / f"results/videos/{video}/undistorted").exists() or video == "noise"
+    undistort_logs = {v: workdir / f"logs/undistort/{v}.log" for v in bad_videos}
+    assert "data/no_images holds no .png or .jpg image" in undistort_logs["noimages"].read_text()
+    assert "0002.png is 200x200 but the frames before it are 240x200" in (
+        undistort_logs["mixed"].read_text()
+    )
+    assert "data/small_mask.png is 120x100 but the camera's frames are 240x200" in (
+        undistort_logs["badmask"].read_text()
+    )
+    assert "data/v2.mp4: segment [10, 30) lies outside its frames 0..23" in (
+        undistort_logs["outside"].read_text()
+    )
+    negative_log = (workdir / "logs/calibrate/negative.log").read_text()
+    assert "data/negative.yaml is not a valid intrinsics file: fx: -150.0" in negative_log
     sfm_log = (workdir / "logs/sfm/noise.log").read_text()
     assert "results/videos/noise/undistorted: SfM registered" in sfm_log
     assert "data/empty.mp4" in (workdir / "logs/undistort/empty.log").read_text()

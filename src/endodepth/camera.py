@@ -10,7 +10,10 @@ field of view (``fov_centre``, ``fov_radius`` in pixels); outside it the image i
 Every camera file of the pipeline (``truth/camera.json``, the calibrate stage's
 ``calibration.json``, ``undistorted/camera.json``, ``sparse/camera.json`` and the cameras of
 ``sparse/grid.json``) holds :meth:`Camera.to_dict`, checked against :data:`CAMERA_SCHEMA` when
-read (docs/data-formats.md); :func:`read_camera` and :func:`write_camera` are the file pair.
+read (docs/data-formats.md); :func:`read_camera` and :func:`write_camera` are the file pair. A user's known intrinsics
+enter through one other format, the intrinsics file (:data:`INTRINSICS_SCHEMA`,
+:func:`read_intrinsics`), and images resized to a processing resolution get their camera from
+:func:`scaled_camera`.
 """
 
 from __future__ import annotations
@@ -23,14 +26,19 @@ from pathlib import Path
 import cv2
 import jsonschema
 import numpy as np
+import yaml
 
 from endodepth.atomic import atomic_path
 from endodepth.geometry import pixel_grid
 
 __all__ = [
     "CAMERA_SCHEMA",
+    "INTRINSICS_SCHEMA",
     "Camera",
+    "check_description",
     "read_description",
+    "read_intrinsics",
+    "scaled_camera",
     "distort",
     "fov_mask",
     "pixel_rays",
@@ -82,6 +90,31 @@ CAMERA_SCHEMA = {
             "description": "circular field of view, pixels; absent where unknown (no limit)",
             "required": ["cu", "cv", "radius"],
             "properties": {"cu": {"type": "number"}, "cv": {"type": "number"}, "radius": _POSITIVE},
+        },
+    },
+}
+
+
+_NON_NEGATIVE = {"type": "number", "minimum": 0}
+INTRINSICS_SCHEMA = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "intrinsics file",
+    "type": "object",
+    "required": ["width", "height", "fx", "fy", "cx", "cy", "distortion"],
+    "additionalProperties": False,
+    "properties": {
+        "width": {"type": "integer", "minimum": 1, "description": "image width, pixels"},
+        "height": {"type": "integer", "minimum": 1, "description": "image height, pixels"},
+        "fx": _POSITIVE,
+        "fy": _POSITIVE,
+        "cx": _NON_NEGATIVE,
+        "cy": _NON_NEGATIVE,
+        "distortion": {
+            "type": "array",
+            "description": "[k1, k2, p1, p2] or [k1, k2, p1, p2, k3]; all 0: already undistorted",
+            "items": {"type": "number"},
+            "minItems": 4,
+            "maxItems": 5,
         },
     },
 }
@@ -168,6 +201,12 @@ def read_description(path: str | os.PathLike, schema: dict, remedy: str) -> dict
         raise ValueError(
             f"{path} is not a readable {schema['title']} ({error}); {remedy}"
         ) from error
+    return check_description(description, schema, path, remedy)
+
+
+def check_description(description: object, schema: dict, path: str | os.PathLike, remedy: str):
+    """``description`` (read from ``path``) if it satisfies ``schema``, else ``ValueError``
+    naming the file, the offending key and ``remedy``."""
     try:
         jsonschema.validate(description, schema)
     except jsonschema.ValidationError as error:
@@ -192,6 +231,61 @@ def read_camera(path: str | os.PathLike) -> Camera:
     """Read a ``camera.json``; ``ValueError`` naming the file when it is missing or invalid."""
     remedy = "rerun the stage that wrote it, or fix the file (docs/data-formats.md)"
     return Camera.from_dict(read_description(path, CAMERA_SCHEMA, remedy))
+
+
+def read_intrinsics(path: str | os.PathLike) -> Camera:
+    """The camera of a known-intrinsics file (YAML, or JSON for a ``.json`` name;
+    :data:`INTRINSICS_SCHEMA`, docs/data-formats.md); ``ValueError`` naming the file and the
+    missing or wrong value."""
+    remedy = (
+        "give width, height, fx, fy, cx, cy and distortion [k1, k2, p1, p2(, k3)] "
+        "(docs/data-formats.md, intrinsics file)"
+    )
+    try:
+        text = Path(path).read_text()
+        description = json.loads(text) if Path(path).suffix == ".json" else yaml.safe_load(text)
+    except (OSError, ValueError, yaml.YAMLError) as error:
+        raise ValueError(f"{path} is not a readable intrinsics file ({error}); {remedy}") from None
+    check_description(description, INTRINSICS_SCHEMA, path, remedy)
+    for centre, size in [("cx", "width"), ("cy", "height")]:
+        if description[centre] > description[size] - 1:
+            raise ValueError(
+                f"{path} is not a valid intrinsics file: {centre} = {description[centre]} lies "
+                f"outside the image ({size} {description[size]}); {remedy}"
+            )
+    distortion = [float(d) for d in description["distortion"]]
+    return Camera(
+        width=int(description["width"]),
+        height=int(description["height"]),
+        fx=float(description["fx"]),
+        fy=float(description["fy"]),
+        cx=float(description["cx"]),
+        cy=float(description["cy"]),
+        distortion=tuple(distortion + [0.0] * (5 - len(distortion))),
+    )
+
+
+def scaled_camera(camera: Camera, width: int, height: int) -> Camera:
+    """``camera`` for its images resized to ``width x height`` (``cv2.resize``).
+
+    The OpenCV pixel convention makes a resize by ``s`` map ``u`` to ``(u + 0.5) s - 0.5``, so
+    with ``s_u = width / camera.width`` and ``s_v = height / camera.height``:
+    ``fx' = fx s_u``, ``cx' = (cx + 0.5) s_u - 0.5`` (and ``fy, cy`` with ``s_v``); the
+    distortion acts on normalised coordinates and is unchanged; the field of view scales alike.
+    """
+    s_u, s_v = width / camera.width, height / camera.height
+    cu, cv = camera.fov_centre
+    return Camera(
+        width=int(width),
+        height=int(height),
+        fx=camera.fx * s_u,
+        fy=camera.fy * s_v,
+        cx=(camera.cx + 0.5) * s_u - 0.5,
+        cy=(camera.cy + 0.5) * s_v - 0.5,
+        distortion=camera.distortion,
+        fov_centre=((cu + 0.5) * s_u - 0.5, (cv + 0.5) * s_v - 0.5),
+        fov_radius=camera.fov_radius * s_u,
+    )
 
 
 def distort(xy: np.ndarray, distortion: np.ndarray) -> np.ndarray:

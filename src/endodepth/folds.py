@@ -2,7 +2,9 @@
 
 A fold is named by its test patient (config ``folds.test``). Its test videos are that patient's,
 its validation videos those of the validation subjects (config ``folds.validation``, the same in
-every fold), its training videos all the others. Videos are ids of the video sheet
+every fold), its training videos all the others. A video of ``role`` ``inference`` (video sheet
+column; absent: ``train``) is never in a training or validation set, so adding one retrains no
+fold; it is only tested, in the fold of its own patient if there is one. Videos are ids of the video sheet
 (``config/videos.tsv``, columns in ``workflow/schemas/videos.schema.yaml``), in sheet order.
 Both the workflow (``workflow/rules/common.smk``) and the benchmarks (``bench/fold.py``) form
 their folds here.
@@ -28,16 +30,17 @@ class Fold:
 
 def fold_videos(sheet: pd.DataFrame, test_patient: str, validation_patients: list[str]) -> Fold:
     """The fold of ``test_patient``; ``sheet`` is the video sheet (columns ``video``,
-    ``patient``).
+    ``patient``, optionally ``role``).
 
     >>> sheet = pd.DataFrame({"video": ["a", "b", "c", "d"], "patient": ["p1", "p2", "p2", "c1"]})
     >>> fold_videos(sheet, "p2", ["c1"])
     Fold(training=['a'], validation=['d'], test=['b', 'c'])
     """
     patient = sheet["patient"]
+    trained = sheet["role"] != "inference" if "role" in sheet else pd.Series(True, sheet.index)
     held_out = patient.isin([test_patient, *validation_patients])
     return Fold(
-        training=sheet.loc[~held_out, "video"].tolist(),
-        validation=sheet.loc[patient.isin(validation_patients), "video"].tolist(),
+        training=sheet.loc[~held_out & trained, "video"].tolist(),
+        validation=sheet.loc[patient.isin(validation_patients) & trained, "video"].tolist(),
         test=sheet.loc[patient == test_patient, "video"].tolist(),
     )

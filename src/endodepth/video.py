@@ -1,43 +1,149 @@
-"""Reading and writing videos as uint8 RGB frame arrays (OpenCV's FFmpeg backend).
+"""Reading and writing frame sequences as uint8 RGB arrays (OpenCV; video files through FFmpeg).
 
-Frames are ``(N, H, W, 3)`` uint8 in **RGB** order (OpenCV itself uses BGR; the conversion
+A *source* is either a video file or a folder of numbered frames (``.png``, ``.jpg``,
+``.jpeg``). A frame's **source index** is its position in a video (from 0), or the number in its
+file name in a folder (the last run of digits: ``00004584.jpg`` -> 4584, ``frame_12.png`` -> 12);
+a folder's frames are taken in the order of these numbers, and images without a number in their
+name (e.g. a mask lying beside the frames) are not frames. A *segment* ``start, end, stride``
+takes the frames with ``start <= index < end`` (``start`` inclusive, ``end`` exclusive;
+``end = None``: to the last frame), then every ``stride``-th of them from the first. A segment
+that holds no frame or whose ``end`` reaches past the last frame (``end > last + 1``) is an
+error, as are a folder without frames and frames of different sizes.
+
+Frames are ``(H, W, 3)`` uint8 in **RGB** order (OpenCV itself uses BGR; the conversion
 happens here only).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+import re
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-__all__ = ["read_frames", "write_video"]
+__all__ = ["FRAME_SUFFIXES", "frame_files", "iter_frames", "read_frames", "write_video"]
+
+FRAME_SUFFIXES = (".png", ".jpg", ".jpeg")
+_NUMBER = re.compile(r"(\d+)(?!.*\d)")
 
 
-def read_frames(path: str | os.PathLike) -> np.ndarray:
-    """All frames ``(N, H, W, 3)`` uint8 RGB of the video at ``path``."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"video {path} does not exist; check the path in the video sheet")
+def frame_files(folder: str | os.PathLike) -> list[tuple[int, Path]]:
+    """``(source index, path)`` of the frames of a folder, sorted by index (module docstring)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"frame folder {folder} does not exist")
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
+    if not files:
+        raise ValueError(
+            f"frame folder {folder} holds no .png or .jpg image; put the frames there "
+            "or point the sheet at a video file"
+        )
+    matches = [(_NUMBER.search(path.stem), path) for path in files]
+    numbered = sorted((int(match.group(1)), path) for match, path in matches if match)
+    if not numbered:
+        raise ValueError(
+            f"frame folder {folder}: no image has a number in its name; name the frames by "
+            "their index (e.g. 000042.png)"
+        )
+    indices = [index for index, _ in numbered]
+    repeated = sorted({i for i in indices if indices.count(i) > 1})
+    if repeated:
+        raise ValueError(
+            f"frame folder {folder}: several images carry the numbers {repeated[:5]}; "
+            "give every frame its own number"
+        )
+    return numbered
+
+
+def _video_frames(path: Path) -> Iterator[tuple[int, np.ndarray]]:
+    """``(index, frame)`` of every frame of a video file."""
     capture = cv2.VideoCapture(str(path))
-    frames = []
     try:
         if not capture.isOpened():
             raise ValueError(
                 f"video {path} cannot be opened by OpenCV/FFmpeg; re-encode it (e.g. H.264 .mp4)"
             )
+        index = 0
         while True:
             ok, frame = capture.read()
             if not ok:
                 break
-            frames.append(cv2.cvtColor(frame, cv2.COLOR_BGR2RGB))
+            yield index, cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+            index += 1
     finally:
         capture.release()
-    if not frames:
+    if index == 0:
         raise ValueError(f"video {path} holds no readable frame; is the file empty or truncated?")
-    return np.stack(frames)
+
+
+def _folder_frames(
+    files: list[tuple[int, Path]],
+) -> Iterator[tuple[int, np.ndarray]]:
+    """``(index, frame)`` of the given frame files; all must have the size of the first."""
+    size = None
+    for index, path in files:
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise ValueError(f"frame {path} cannot be read as an image; is it a valid PNG/JPEG?")
+        if size is None:
+            size = image.shape[:2]
+        elif image.shape[:2] != size:
+            raise ValueError(
+                f"frame {path} is {image.shape[1]}x{image.shape[0]} but the frames before it are "
+                f"{size[1]}x{size[0]}; all frames of a folder must have one size"
+            )
+        yield index, cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def iter_frames(
+    path: str | os.PathLike, start: int = 0, end: int | None = None, stride: int = 1
+) -> Iterator[tuple[int, np.ndarray]]:
+    """``(source index, (H, W, 3) uint8 RGB)`` of the segment ``start, end, stride`` of the video
+    file or frame folder at ``path`` (module docstring), read one frame at a time."""
+    path = Path(path)
+    if stride < 1 or start < 0 or (end is not None and end <= start):
+        raise ValueError(
+            f"{path}: segment start {start}, end {end}, stride {stride} is empty or invalid; "
+            "use 0 <= start < end and stride >= 1"
+        )
+    if path.is_dir():
+        files = frame_files(path)
+        first, last = files[0][0], files[-1][0]
+        chosen = [(i, p) for i, p in files if i >= start and (end is None or i < end)]
+        if not chosen or (end is not None and end > last + 1):
+            raise ValueError(
+                f"frame folder {path}: segment [{start}, {end}) lies outside its frames "
+                f"{first}..{last}; fix start/end in the video sheet"
+            )
+        yield from _folder_frames(chosen[::stride])
+        return
+    if not path.is_file():
+        raise FileNotFoundError(f"video {path} does not exist; check the path in the video sheet")
+    last = -1
+    taken = 0
+    for index, frame in _video_frames(path):
+        last = index
+        if end is not None and index >= end:
+            break
+        if index >= start:
+            if taken % stride == 0:
+                yield index, frame
+            taken += 1
+    if start > last or (end is not None and end > last + 1):
+        raise ValueError(
+            f"video {path}: segment [{start}, {end}) lies outside its frames 0..{last}; "
+            "fix start/end in the video sheet"
+        )
+
+
+def read_frames(
+    path: str | os.PathLike, start: int = 0, end: int | None = None, stride: int = 1
+) -> np.ndarray:
+    """The frames ``(N, H, W, 3)`` uint8 RGB of :func:`iter_frames` (all frames by default)."""
+    return np.stack([frame for _, frame in iter_frames(path, start, end, stride)])
 
 
 def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float) -> None:

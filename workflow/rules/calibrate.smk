@@ -1,9 +1,10 @@
-# Checkerboard calibration of each camera from its calibration video (paper, "Data Preprocessing").
+# Calibration of each camera of the camera sheet: from its checkerboard recording, or from its
+# known intrinsics file (paper, "Data Preprocessing"; docs/training-data.md).
 
 
 rule calibrate:
     input:
-        video=camera_calibration_video,
+        unpack(camera_calibration_inputs),
     output:
         "results/cameras/{camera}/calibration.json",
     log:
@@ -18,5 +19,6 @@ rule calibrate:
         runtime=20,
     params:
         calibration=config["calibration"],
+        board=camera_board,
     script:
         "../scripts/calibrate.py"

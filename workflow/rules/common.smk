@@ -2,51 +2,68 @@
 
 from pathlib import Path
 
-import pandas as pd
-from snakemake.exceptions import WorkflowError
+import yaml
 from snakemake.utils import validate
 
 from endodepth.folds import fold_videos
+from endodepth.sheets import SheetError, read_sheet
 
-OPTIONAL_COLUMNS = ["ct_surface", "landmarks", "truth"]
-FILE_COLUMNS = ["calibration_video", "video_file"] + OPTIONAL_COLUMNS
+SCHEMAS = Path(workflow.basedir) / "workflow/schemas"
+VIDEO_FILES = ["video_file", "ct_surface", "landmarks", "truth"]
+CAMERA_FILES = ["calibration", "intrinsics", "fov_mask"]
 
 
 validate(config, schema="../schemas/config.schema.yaml")
 
 
-def load_video_sheet(path):
-    """Read and check the video sheet; every problem is reported with the sheet's path."""
-    if not Path(path).is_file():
-        raise FileNotFoundError(
-            f"video sheet {path} (config key `videos`) does not exist"
-        )
-    sheet = pd.read_csv(path, sep="\t", dtype=str, comment="#", keep_default_na=False)
-    for column in OPTIONAL_COLUMNS:
-        if column not in sheet:
-            sheet[column] = ""
-    try:
-        validate(sheet.replace("", None), schema="../schemas/videos.schema.yaml")
-    except WorkflowError as error:
-        raise WorkflowError(f"video sheet {path} is invalid (rows count from 0)", error)
-    duplicated = sheet["video"][sheet["video"].duplicated()].tolist()
-    if duplicated:
-        raise ValueError(f"{path}: video ids must be unique; repeated: {duplicated}")
-    calibrations = sheet.groupby("camera")["calibration_video"].nunique()
-    ambiguous = calibrations[calibrations > 1].index.tolist()
-    if ambiguous:
-        raise ValueError(
-            f"{path}: each camera needs one calibration video; cameras {ambiguous} have several"
-        )
-    for row in sheet.itertuples():
-        for column in FILE_COLUMNS:
+def sheet_schema(name):
+    return yaml.safe_load((SCHEMAS / name).read_text())
+
+
+def check_files(sheet, path, columns):
+    """Every file a sheet names exists (files under results/ are made by the pipeline)."""
+    id_column = sheet.index.name
+    for number, row in enumerate(sheet.itertuples(index=False), start=1):
+        for column in columns:
             value = getattr(row, column)
             if value and not value.startswith("results/") and not Path(value).exists():
-                raise FileNotFoundError(
-                    f"{path}: video {row.video}: {column} file {value} does not exist; "
-                    "fix the path in the sheet or remove the row"
+                raise SheetError(
+                    f"sheet {path}, row {number} ({id_column} {getattr(row, id_column)}), "
+                    f"column {column}: {value} does not exist; fix the path or remove the row"
                 )
-    return sheet.set_index("video", drop=False)
+
+
+def load_camera_sheet(path):
+    """Read and check the camera sheet (workflow/schemas/cameras.schema.yaml)."""
+    sheet = read_sheet(path, sheet_schema("cameras.schema.yaml"), "cameras")
+    for number, row in enumerate(sheet.itertuples(index=False), start=1):
+        if bool(row.calibration) == bool(row.intrinsics):
+            raise SheetError(
+                f"sheet {path}, row {number} (camera {row.camera}), columns calibration and "
+                "intrinsics: give exactly one, a checkerboard recording (with board_columns, "
+                "board_rows, square_mm) or a known intrinsics file"
+            )
+    check_files(sheet, path, CAMERA_FILES)
+    return sheet
+
+
+def load_video_sheet(path, cameras):
+    """Read and check the video sheet (workflow/schemas/videos.schema.yaml)."""
+    sheet = read_sheet(path, sheet_schema("videos.schema.yaml"), "videos")
+    for number, row in enumerate(sheet.itertuples(index=False), start=1):
+        where = f"sheet {path}, row {number} (video {row.video})"
+        if row.camera not in cameras.index:
+            raise SheetError(
+                f"{where}, column camera: {row.camera} is not in the camera sheet "
+                f"{config['cameras']} (known: {sorted(cameras.index)}); add it there"
+            )
+        if row.end is not None and row.end <= row.start:
+            raise SheetError(
+                f"{where}, columns start and end: the segment [{row.start}, {row.end}) is empty; "
+                "end (exclusive) must be greater than start"
+            )
+    check_files(sheet, path, VIDEO_FILES)
+    return sheet
 
 
 def check_folds(sheet, folds):
@@ -60,13 +77,14 @@ def check_folds(sheet, folds):
             )
 
 
-videos = load_video_sheet(config["videos"])
+cameras = load_camera_sheet(config["cameras"])
+videos = load_video_sheet(config["videos"], cameras)
 check_folds(videos, config["folds"])
 
 
 wildcard_constraints:
     video="|".join(videos.index),
-    camera="|".join(videos["camera"].unique()),
+    camera="|".join(cameras.index),
     patient="|".join(videos["patient"].unique()),
     subject="[A-Za-z0-9_-]+",
 
@@ -75,8 +93,38 @@ def video_row(wildcards):
     return videos.loc[wildcards.video]
 
 
-def camera_calibration_video(wildcards):
-    return videos.loc[videos["camera"] == wildcards.camera, "calibration_video"].iloc[0]
+def camera_calibration_inputs(wildcards):
+    """The calibrate rule's input: the camera's intrinsics file or checkerboard recording."""
+    row = cameras.loc[wildcards.camera]
+    if row["intrinsics"]:
+        return {"intrinsics": row["intrinsics"]}
+    return {"recording": row["calibration"]}
+
+
+def camera_board(wildcards):
+    """The camera's checkerboard (None for known intrinsics)."""
+    row = cameras.loc[wildcards.camera]
+    if row["intrinsics"]:
+        return None
+    columns, rows = int(row["board_columns"]), int(row["board_rows"])
+    return {"columns": columns, "rows": rows, "square_mm": float(row["square_mm"])}
+
+
+def undistort_inputs(wildcards):
+    """The undistort rule's input: the video, its camera's calibration and mask if given."""
+    row = video_row(wildcards)
+    inputs = {"video": row["video_file"], "calibration": video_calibration(wildcards)}
+    mask = cameras.loc[row["camera"], "fov_mask"]
+    if mask:
+        inputs["fov_mask"] = mask
+    return inputs
+
+
+def video_segment(wildcards):
+    """The video's segment: source indices start (inclusive), end (exclusive or None), stride."""
+    row = video_row(wildcards)
+    end = None if row["end"] is None else int(row["end"])
+    return {"start": int(row["start"]), "end": end, "stride": int(row["stride"])}
 
 
 def video_calibration(wildcards):
@@ -142,6 +190,15 @@ def qualitative_video(patient):
     return fold_of(patient).test[0]
 
 
+def fold_members():
+    """Videos in some fold of the config (not the inference-only ones outside the folds)."""
+    members = set()
+    for patient in config["folds"]["test"]:
+        fold = fold_of(patient)
+        members |= set(fold.training + fold.validation + fold.test)
+    return [video for video in videos.index if video in members]
+
+
 def report_inputs(wildcards):
     folds = config["folds"]["test"]
     inputs = {
@@ -156,8 +213,10 @@ def report_inputs(wildcards):
             f"results/cameras/{camera}/calibration.json"
             for camera in videos["camera"].unique()
         ],
-        "sfm_quality": [f"results/videos/{v}/sfm_quality.tsv" for v in videos.index],
-        "sparse_stats": [f"results/videos/{v}/sparse_stats.tsv" for v in videos.index],
+        "sfm_quality": [f"results/videos/{v}/sfm_quality.tsv" for v in fold_members()],
+        "sparse_stats": [
+            f"results/videos/{v}/sparse_stats.tsv" for v in fold_members()
+        ],
     }
     for p in folds:
         video = qualitative_video(p)

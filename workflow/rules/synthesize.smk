@@ -21,6 +21,5 @@ rule synthesize:
         runtime=10,
     params:
         synthetic=config["synthetic"],
-        board=config["calibration"]["board"],
     script:
         "../scripts/synthesize.py"

@@ -3,8 +3,7 @@
 
 rule undistort:
     input:
-        video=sheet_file("video_file"),
-        calibration=video_calibration,
+        unpack(undistort_inputs),
     output:
         directory("results/videos/{video}/undistorted"),
     log:
@@ -19,5 +18,6 @@ rule undistort:
         runtime=20,
     params:
         undistort=config["undistort"],
+        segment=video_segment,
     script:
         "../scripts/undistort.py"

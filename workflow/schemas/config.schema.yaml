@@ -4,11 +4,14 @@ description: >
   section through `params:`, so changing a key reruns that stage and what follows.
 type: object
 additionalProperties: false
-required: [videos, folds]
+required: [videos, cameras, folds]
 properties:
   videos:
     type: string
     description: Path of the video sheet (TSV, see workflow/schemas/videos.schema.yaml).
+  cameras:
+    type: string
+    description: Path of the camera sheet (TSV, see workflow/schemas/cameras.schema.yaml).
   folds:
     type: object
     additionalProperties: false
@@ -89,13 +92,9 @@ properties:
         minimum: 1
         default: 2.5
         description: Landmarks lie on near, well-lit tissue, at most this many times the frame's median true depth deep.
-  calibration:
-    type: object
-    additionalProperties: false
-    description: Checkerboard calibration of each endoscope camera (rule `calibrate`).
-    properties:
       board:
         type: object
+        description: Checkerboard of the synthetic cameras' calibration videos (the camera sheet names the same board for them).
         additionalProperties: false
         properties:
           inner_corners:
@@ -110,6 +109,11 @@ properties:
             exclusiveMinimum: 0
             default: 2.0
             description: Side of one square in millimetres.
+  calibration:
+    type: object
+    additionalProperties: false
+    description: Checkerboard calibration of each endoscope camera of the camera sheet that has a calibration recording (rule `calibrate`; each camera's board is in the camera sheet).
+    properties:
       detector:
         type: string
         enum: [classic, sb]
@@ -119,7 +123,7 @@ properties:
         type: integer
         minimum: 1
         default: 1
-        description: Search the board in every n-th frame of the calibration video.
+        description: Search the board in every n-th frame of the calibration recording.
       min_views:
         type: integer
         minimum: 3
@@ -159,6 +163,11 @@ properties:
         minimum: 0
         default: 3
         description: Erosion radius (pixels, undistorted image) of the field-of-view mask.
+      processing_width:
+        type: [integer, "null"]
+        minimum: 16
+        default: null
+        description: Width (pixels) the frames are resized to before undistortion, the height scaled alike (cv2.resize INTER_AREA; fx' = fx s, cx' = (cx + 0.5) s - 0.5); SfM and the training data work at this size. null, as recorded.
   sfm:
     type: object
     additionalProperties: false

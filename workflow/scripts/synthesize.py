@@ -3,9 +3,7 @@
 from pathlib import Path
 
 from endodepth.rule_log import log_to
-from endodepth.synthetic.checkerboard import Board
 from endodepth.synthetic.dataset import OUTPUTS, SyntheticOptions, synthesize_subject
-from endodepth.training_data.calibration import BoardOptions
 
 log_to(snakemake.log[0], f"synthesis of {snakemake.wildcards.subject}")
 folder = Path(snakemake.output.video).parent
@@ -15,10 +13,6 @@ if declared != expected:
     raise ValueError(
         f"rule synthesize must declare {sorted(map(str, expected))}, got {sorted(map(str, declared))}"
     )
-board = BoardOptions.from_config(snakemake.params.board)
 synthesize_subject(
-    snakemake.wildcards.subject,
-    SyntheticOptions.from_config(snakemake.params.synthetic),
-    Board(board.inner_corners, float(board.square_mm)),
-    folder,
+    snakemake.wildcards.subject, SyntheticOptions.from_config(snakemake.params.synthetic), folder
 )

@@ -6,24 +6,38 @@ from endodepth.rule_log import log_to
 from endodepth.training_data.calibration import load_calibration
 from endodepth.training_data.undistortion import (
     UndistortionOptions,
+    processing_camera,
     raw_fov_mask,
+    read_fov_mask,
+    to_processing,
     write_undistorted,
 )
-from endodepth.video import read_frames
+from endodepth.video import iter_frames
 
 video = snakemake.input.video
 log_to(snakemake.log[0], f"undistortion of {video}")
 options = UndistortionOptions.from_config(snakemake.params.undistort)
-step = options.frame_step
-calibration = load_calibration(snakemake.input.calibration)
-frames = read_frames(video)
-raw_mask = raw_fov_mask(frames[::step], options.mask_threshold)
-count = write_undistorted(
-    snakemake.output[0],
-    zip(range(0, len(frames), step), frames[::step], strict=True),
-    calibration.camera,
-    raw_mask,
-    options.mask_erosion_px,
+segment = snakemake.params.segment
+recorded = load_calibration(snakemake.input.calibration).camera
+camera = processing_camera(recorded, options.processing_width)
+stride = segment["stride"] * options.frame_step
+frames = (
+    (index, to_processing(index, frame, recorded, camera, video))
+    for index, frame in iter_frames(video, segment["start"], segment["end"], stride)
 )
-share = 100 * raw_mask.mean()
-logging.info("%s: %d frames undistorted, field of view %.1f %%", video, count, share)
+if snakemake.input.get("fov_mask"):
+    raw_mask = read_fov_mask(snakemake.input.fov_mask, recorded, camera)
+else:
+    frames = list(frames)
+    raw_mask = raw_fov_mask((frame for _, frame in frames), options.mask_threshold)
+count = write_undistorted(snakemake.output[0], frames, camera, raw_mask, options.mask_erosion_px)
+logging.info(
+    "%s: %d frames undistorted at %dx%d (recorded %dx%d), field of view %.1f %%",
+    video,
+    count,
+    camera.width,
+    camera.height,
+    recorded.width,
+    recorded.height,
+    100 * raw_mask.mean(),
+)

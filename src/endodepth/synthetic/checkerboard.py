@@ -10,12 +10,14 @@ object-point order, row-major with x fastest); squares are ``square_mm`` wide.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from endodepth.camera import Camera, fov_mask, pixel_rays, project_points
 from endodepth.geometry import make_pose, transform
+from endodepth.options import StageOptions
 from endodepth.synthetic.sensor import Sensor
 
 __all__ = ["Board", "BoardRenderer", "board_poses", "calibration_video"]
@@ -24,11 +26,14 @@ WHITE, BLACK = 0.85, 0.04
 
 
 @dataclass(frozen=True)
-class Board:
-    """Checkerboard with ``inner_corners = (columns, rows)`` and square side ``square_mm``."""
+class Board(StageOptions):
+    """Checkerboard with ``inner_corners = (columns, rows)`` and square side ``square_mm``
+    (config section ``synthetic.board``)."""
 
-    inner_corners: tuple[int, int]
-    square_mm: float
+    section: ClassVar[str] = "synthetic.board"
+
+    inner_corners: tuple[int, int] = (9, 6)
+    square_mm: float = 2.0
 
     def corners(self) -> np.ndarray:
         """Inner corners ``(columns * rows, 3)`` in the board frame (mm), OpenCV order."""

@@ -70,6 +70,7 @@ class SyntheticOptions(StageOptions):
     landmark_pixel_noise_px: float = 1.5
     landmark_surface_noise_mm: float = 0.5
     landmark_max_depth_ratio: float = 2.5
+    board: Board = Board()
 
 
 def subject_generators(seed: int, subject: str) -> dict[str, np.random.Generator]:
@@ -94,7 +95,7 @@ class _Progress:
 
 
 def synthesize_subject(
-    subject: str, options: SyntheticOptions, board: Board, folder: str | os.PathLike
+    subject: str, options: SyntheticOptions, folder: str | os.PathLike
 ) -> dict[str, float]:
     """Write all files of ``subject`` into ``folder`` (see :data:`OUTPUTS` and ``truth/``).
 
@@ -145,7 +146,7 @@ def synthesize_subject(
 
     cam_from_board, calibration = calibration_video(
         camera,
-        board,
+        options.board,
         options.calibration_frames,
         rng["calibration_poses"],
         rng["calibration_noise"],

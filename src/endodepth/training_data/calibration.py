@@ -1,14 +1,21 @@
-"""Checkerboard calibration of an endoscope camera (paper, "Data Preprocessing").
+"""Calibration of an endoscope camera (paper, "Data Preprocessing"): from a checkerboard
+recording, or from a known intrinsics file.
 
-The calibration video of a camera shows a planar checkerboard. Frames where the whole board is
+The calibration recording of a camera (a video or a folder of photos, camera sheet column
+``calibration``) shows that camera's planar checkerboard (:class:`Checkerboard`, sheet columns
+``board_columns, board_rows, square_mm``). Frames where the whole board is
 found give sub-pixel corners; ``cv2.calibrateCamera`` then estimates the pinhole intrinsics ``K``
 and the radial-tangential distortion ``[k1, k2, p1, p2, k3]`` (OpenCV's model, the one of
 :mod:`endodepth.camera`; ``k3`` fixed to 0 unless asked for). Pixels follow OpenCV (centre of the
 top-left pixel at (0, 0)).
 
+A camera with known intrinsics (sheet column ``intrinsics``, :func:`endodepth.camera.read_intrinsics`)
+needs no checkerboard: :func:`known_calibration`.
+
 ``calibration.json`` (written by the calibrate stage) is the camera file of
 :mod:`endodepth.camera` (``width, height, K, distortion``) plus the fit's figures ``rms_px,
-views_used, boards_found, frames_read`` (:data:`CALIBRATION_SCHEMA`).
+views_used, boards_found, frames_read`` (:data:`CALIBRATION_SCHEMA`), all ``null`` for known
+intrinsics.
 """
 
 from __future__ import annotations
@@ -27,14 +34,15 @@ from endodepth.camera import CAMERA_SCHEMA, Camera, read_description, write_desc
 from endodepth.options import StageOptions
 
 __all__ = [
-    "BoardOptions",
     "CALIBRATION_SCHEMA",
     "Calibration",
     "CalibrationError",
     "CalibrationOptions",
+    "Checkerboard",
     "board_points",
     "calibrate_camera",
     "find_board",
+    "known_calibration",
     "load_calibration",
     "save_calibration",
 ]
@@ -42,13 +50,13 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 SUBPIXEL_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-3)
-_COUNT = {"type": "integer", "minimum": 0}
+_COUNT = {"type": ["integer", "null"], "minimum": 0}
 CALIBRATION_SCHEMA = CAMERA_SCHEMA | {
     "title": "calibration file (calibration.json)",
     "required": CAMERA_SCHEMA["required"] + ["rms_px", "views_used", "boards_found", "frames_read"],
     "properties": CAMERA_SCHEMA["properties"]
     | {
-        "rms_px": {"type": "number", "minimum": 0},
+        "rms_px": {"type": ["number", "null"], "minimum": 0},
         "views_used": _COUNT,
         "boards_found": _COUNT,
         "frames_read": _COUNT,
@@ -61,13 +69,12 @@ class CalibrationError(RuntimeError):
 
 
 @dataclass(frozen=True)
-class BoardOptions(StageOptions):
-    """The checkerboard (config section ``calibration.board``)."""
+class Checkerboard:
+    """A camera's checkerboard: inner corners ``(columns, rows)`` as OpenCV counts them and the
+    side of a square in mm (camera sheet columns ``board_columns, board_rows, square_mm``)."""
 
-    section: ClassVar[str] = "calibration.board"
-
-    inner_corners: tuple[int, int] = (9, 6)
-    square_mm: float = 2.0
+    inner_corners: tuple[int, int]
+    square_mm: float
 
 
 @dataclass(frozen=True)
@@ -76,7 +83,6 @@ class CalibrationOptions(StageOptions):
 
     section: ClassVar[str] = "calibration"
 
-    board: BoardOptions = BoardOptions()
     detector: str = "classic"
     frame_step: int = 1
     min_views: int = 8
@@ -87,21 +93,21 @@ class CalibrationOptions(StageOptions):
 
 @dataclass(frozen=True)
 class Calibration:
-    """Intrinsics of one camera from its calibration video.
+    """Intrinsics of one camera, from its checkerboard recording or a known intrinsics file.
 
     Attributes:
         camera: the lens (image size, ``K``, ``[k1, k2, p1, p2, k3]``; no field of view).
-        rms_px: RMS reprojection error of the board corners, pixels.
-        views_used: number of frames with a board used in the fit.
-        boards_found: number of frames where the board was found.
-        frames_read: number of frames searched.
+        rms_px: RMS reprojection error of the board corners, pixels (``None``: known intrinsics).
+        views_used: number of frames with a board used in the fit (``None`` likewise).
+        boards_found: number of frames where the board was found (``None`` likewise).
+        frames_read: number of frames searched (``None`` likewise).
     """
 
     camera: Camera
-    rms_px: float
-    views_used: int
-    boards_found: int
-    frames_read: int
+    rms_px: float | None = None
+    views_used: int | None = None
+    boards_found: int | None = None
+    frames_read: int | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready description (the ``calibration.json`` format, :data:`CALIBRATION_SCHEMA`)."""
@@ -117,10 +123,10 @@ class Calibration:
         """Inverse of :meth:`to_dict`."""
         return cls(
             camera=Camera.from_dict(description),
-            rms_px=float(description["rms_px"]),
-            views_used=int(description["views_used"]),
-            boards_found=int(description["boards_found"]),
-            frames_read=int(description["frames_read"]),
+            rms_px=description["rms_px"],
+            views_used=description["views_used"],
+            boards_found=description["boards_found"],
+            frames_read=description["frames_read"],
         )
 
 
@@ -176,6 +182,7 @@ def _spread_views(count: int, max_views: int) -> np.ndarray:
 
 def calibrate_camera(
     frames: Iterable[np.ndarray],
+    board: Checkerboard,
     options: CalibrationOptions,
     source: str = "calibration video",
 ) -> Calibration:
@@ -186,7 +193,7 @@ def calibrate_camera(
     ``cv2.calibrateCamera``. Raises :class:`CalibrationError` naming ``source`` when fewer than
     ``min_views`` boards are found.
     """
-    inner_corners, min_views = options.board.inner_corners, options.min_views
+    inner_corners, min_views = board.inner_corners, options.min_views
     all_corners: list[np.ndarray] = []
     frames_read = 0
     size: tuple[int, int] | None = None
@@ -204,13 +211,14 @@ def calibrate_camera(
         raise CalibrationError(
             f"{source}: the {inner_corners[0]}x{inner_corners[1]} checkerboard was found in "
             f"{len(all_corners)} of {frames_read} frames, at least {min_views} are needed; "
-            "check calibration.board.inner_corners or film the board from more viewpoints"
+            "check the camera's board_columns and board_rows in the camera sheet or film the "
+            "board from more viewpoints"
         )
     chosen = [all_corners[i] for i in _spread_views(len(all_corners), options.max_views)]
     flags = (cv2.CALIB_FIX_K3 if options.fix_k3 else 0) | (
         cv2.CALIB_ZERO_TANGENT_DIST if options.fix_tangential else 0
     )
-    object_points = [board_points(inner_corners, options.board.square_mm)] * len(chosen)
+    object_points = [board_points(inner_corners, board.square_mm)] * len(chosen)
     rms, K, distortion, _, _ = cv2.calibrateCamera(
         object_points, [c.reshape(-1, 1, 2).copy() for c in chosen], size, None, None, flags=flags
     )
@@ -238,6 +246,11 @@ def calibrate_camera(
         boards_found=len(all_corners),
         frames_read=frames_read,
     )
+
+
+def known_calibration(camera: Camera) -> Calibration:
+    """The calibration of a camera with known intrinsics (no fit, no figures)."""
+    return Calibration(camera=camera)
 
 
 def save_calibration(path: str | Path, calibration: Calibration) -> None:

@@ -1,16 +1,23 @@
 """Undistortion of a video and its field-of-view mask (paper, "Data Preprocessing").
 
-Frames are resampled to a pinhole camera with the calibration's ``K`` (same size, same focal
-length and principal point: only the lens distortion is removed; :func:`undistorted_camera`), with
-the maps of :func:`endodepth.camera.undistortion_maps`. The black border of the
-endoscope is found from the video itself (pixels that stay dark in every frame), mapped into the
-undistorted image and eroded, so that SfM and the sparse data ignore it. Pixels follow OpenCV.
+Frames are first resized to the processing resolution when one is set (``processing_width``;
+``cv2.resize`` with ``INTER_AREA``, the camera by :func:`endodepth.camera.scaled_camera`:
+:func:`processing_camera`, :func:`to_processing`), then resampled to a pinhole camera with the
+(scaled) calibration's ``K`` (same size, same focal length and principal point: only the lens
+distortion is removed; :func:`undistorted_camera`), with the maps of
+:func:`endodepth.camera.undistortion_maps`. Frames of a camera without distortion (all
+coefficients 0, e.g. footage undistorted already) are not resampled, only converted to PNG.
+The black border of the endoscope is found from the video itself (pixels that stay dark in
+every frame) unless the camera comes with a field-of-view mask (:func:`read_fov_mask`); either
+is mapped into the undistorted image and eroded, so that SfM and the sparse data ignore it.
+Pixels follow OpenCV.
 
 On disk (one folder per video, written by the ``undistort`` stage)::
 
-    images/000042.png   undistorted RGB frames, named by their index in the video
+    images/000042.png   undistorted RGB frames, named by their source index (endodepth.video)
     fov_mask.png        uint8, 255 inside the eroded field of view, 0 outside
-    camera.json         the pinhole camera (endodepth.camera format, distortion 0)
+    camera.json         the pinhole camera of the frames (endodepth.camera format, distortion 0,
+                        at the processing resolution)
 """
 
 from __future__ import annotations
@@ -24,7 +31,13 @@ from typing import ClassVar
 import cv2
 import numpy as np
 
-from endodepth.camera import Camera, read_camera, undistortion_maps, write_camera
+from endodepth.camera import (
+    Camera,
+    read_camera,
+    scaled_camera,
+    undistortion_maps,
+    write_camera,
+)
 from endodepth.options import StageOptions
 
 __all__ = [
@@ -33,8 +46,12 @@ __all__ = [
     "UndistortionOptions",
     "frame_from_name",
     "frame_name",
+    "is_distortion_free",
+    "processing_camera",
     "raw_fov_mask",
+    "read_fov_mask",
     "read_undistorted",
+    "to_processing",
     "undistort_frame",
     "undistorted_camera",
     "undistorted_fov_mask",
@@ -54,6 +71,7 @@ class UndistortionOptions(StageOptions):
     frame_step: int = 1
     mask_threshold: int = 12
     mask_erosion_px: int = 3
+    processing_width: int | None = None
 
 
 def frame_name(frame: int) -> str:
@@ -99,6 +117,57 @@ def _dark_border_seeds(region: np.ndarray) -> list[tuple[int, int]]:
     return [(x, y) for x, y in border if region[y, x] == 0]
 
 
+def processing_camera(recorded: Camera, processing_width: int | None) -> Camera:
+    """The camera of the frames at the processing resolution: ``processing_width`` wide (``None``:
+    as recorded), the height scaled alike and rounded, intrinsics by
+    :func:`endodepth.camera.scaled_camera`."""
+    if processing_width is None or processing_width == recorded.width:
+        return recorded
+    height = max(1, round(recorded.height * processing_width / recorded.width))
+    return scaled_camera(recorded, processing_width, height)
+
+
+def to_processing(
+    index: int, frame: np.ndarray, recorded: Camera, processing: Camera, source: str
+) -> np.ndarray:
+    """Frame ``index`` of ``source`` ``(H, W, 3)`` uint8, checked to have the ``recorded``
+    camera's size and resized (``INTER_AREA``) to the ``processing`` camera's."""
+    if frame.shape[:2] != (recorded.height, recorded.width):
+        raise ValueError(
+            f"{source}: frame {index} is {frame.shape[1]}x{frame.shape[0]} but its camera is "
+            f"{recorded.width}x{recorded.height} (calibration or intrinsics file); "
+            "check the video's camera in the video sheet"
+        )
+    if processing.width == recorded.width and processing.height == recorded.height:
+        return frame
+    size = (processing.width, processing.height)
+    return cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
+
+
+def read_fov_mask(path: str | Path, recorded: Camera, processing: Camera) -> np.ndarray:
+    """A given field-of-view mask ``(H, W)`` bool (image, non-zero inside) of the recorded frames,
+    checked for size and resized to the ``processing`` camera's (inside where over half the
+    area is)."""
+    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if image is None:
+        raise ValueError(f"field-of-view mask {path} cannot be read as an image (PNG, BMP, JPEG)")
+    if image.shape != (recorded.height, recorded.width):
+        raise ValueError(
+            f"field-of-view mask {path} is {image.shape[1]}x{image.shape[0]} but the camera's "
+            f"frames are {recorded.width}x{recorded.height}; give the mask of the recorded frames"
+        )
+    inside = (image > 127).astype(np.float32)
+    if inside.shape != (processing.height, processing.width):
+        size = (processing.width, processing.height)
+        inside = cv2.resize(inside, size, interpolation=cv2.INTER_AREA)
+    return inside > 0.5
+
+
+def is_distortion_free(camera: Camera) -> bool:
+    """Whether every distortion coefficient of ``camera`` is 0 (frames need no resampling)."""
+    return not any(camera.distortion)
+
+
 def undistorted_camera(raw: Camera) -> Camera:
     """The pinhole camera of the undistorted frames: ``raw``'s size and ``K``, no distortion."""
     return Camera.pinhole(raw.K, raw.width, raw.height)
@@ -110,17 +179,21 @@ def undistort_frame(frame: np.ndarray, maps: tuple[np.ndarray, np.ndarray]) -> n
 
 
 def undistorted_fov_mask(
-    raw_mask: np.ndarray, maps: tuple[np.ndarray, np.ndarray], erosion_px: int
+    raw_mask: np.ndarray, maps: tuple[np.ndarray, np.ndarray] | None, erosion_px: int
 ) -> np.ndarray:
     """The field of view ``(H, W)`` bool in the undistorted image, eroded by ``erosion_px``.
 
     A pixel is kept when its whole bilinear footprint in the raw image is inside ``raw_mask``
     (and inside the sensor), then the mask is eroded with a disc of radius ``erosion_px``.
+    ``maps = None``: a distortion-free camera, the raw mask is only eroded.
     """
-    inside = cv2.remap(
-        raw_mask.astype(np.float32), maps[0], maps[1], cv2.INTER_LINEAR, cv2.BORDER_CONSTANT
-    )
-    mask = (inside > 0.999).astype(np.uint8)
+    if maps is None:
+        mask = raw_mask.astype(np.uint8)
+    else:
+        inside = cv2.remap(
+            raw_mask.astype(np.float32), maps[0], maps[1], cv2.INTER_LINEAR, cv2.BORDER_CONSTANT
+        )
+        mask = (inside > 0.999).astype(np.uint8)
     if erosion_px > 0:
         size = 2 * erosion_px + 1
         mask = cv2.erode(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
@@ -181,7 +254,9 @@ def write_undistorted(
     mask_erosion_px: int,
 ) -> int:
     """Undistort ``(frame index, (H, W, 3) uint8 RGB)`` pairs of the ``raw`` camera (its
-    calibration) into ``folder``; returns the count.
+    calibration at the processing resolution, :func:`processing_camera`) into ``folder``, with
+    ``raw_mask`` the field of view of the raw frames; returns the count. A distortion-free
+    ``raw`` camera's frames are written as they are.
 
     Writes the layout of the module docstring into a temporary sibling folder, renamed to
     ``folder`` (which must not exist) when complete.
@@ -194,7 +269,7 @@ def write_undistorted(
         shutil.rmtree(out.folder)
     out.images.mkdir(parents=True)
     pinhole = undistorted_camera(raw)
-    maps = undistortion_maps(raw, pinhole)
+    maps = None if is_distortion_free(raw) else undistortion_maps(raw, pinhole)
     count = 0
     for index, frame in frames:
         if frame.shape[:2] != (raw.height, raw.width):
@@ -202,14 +277,22 @@ def write_undistorted(
                 f"frame {index} is {frame.shape[1]}x{frame.shape[0]} but the camera was "
                 f"calibrated at {raw.width}x{raw.height}"
             )
-        image = cv2.cvtColor(undistort_frame(frame, maps), cv2.COLOR_RGB2BGR)
-        cv2.imwrite(str(out.images / frame_name(index)), image)
+        image = frame if maps is None else undistort_frame(frame, maps)
+        _write_image(out.images / frame_name(index), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
         count += 1
+    if count == 0:
+        raise ValueError(f"no frames to undistort into {folder}")
     mask = undistorted_fov_mask(raw_mask, maps, mask_erosion_px)
-    cv2.imwrite(str(out.mask_path), mask.astype(np.uint8) * 255)
+    _write_image(out.mask_path, mask.astype(np.uint8) * 255)
     write_camera(out.camera_path, pinhole)
     out.folder.rename(folder)
     return count
+
+
+def _write_image(path: Path, image: np.ndarray) -> None:
+    """``cv2.imwrite``, raising where it returns False (full disk, unwritable folder)."""
+    if not cv2.imwrite(str(path), image):
+        raise OSError(f"OpenCV could not write {path}; is the disk full or the folder writable?")
 
 
 def read_undistorted(folder: str | Path) -> UndistortedFolder:

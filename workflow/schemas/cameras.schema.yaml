@@ -1,0 +1,38 @@
+$schema: "https://json-schema.org/draft/2020-12/schema"
+title: the camera sheet (workflow/schemas/cameras.schema.yaml, docs/data-formats.md)
+description: >
+  The camera sheet: one row per endoscope camera, described either by a checkerboard recording
+  (calibration, with that camera's board_columns, board_rows and square_mm) or by a known
+  intrinsics file (intrinsics), never both; optionally with a field-of-view mask. Read by
+  endodepth.sheets.read_sheet.
+type: object
+additionalProperties: false
+required: [camera]
+dependentRequired:
+  calibration: [board_columns, board_rows, square_mm]
+properties:
+  camera:
+    type: string
+    pattern: "^[A-Za-z0-9_-]+$"
+    description: Unique id of the camera (used in paths; the video sheet's camera column names it).
+  calibration:
+    type: string
+    description: Checkerboard recording of this camera, a video file or a folder of numbered photos.
+  board_columns:
+    type: integer
+    minimum: 2
+    description: Inner corners of the camera's checkerboard along its rows (columns), as OpenCV counts them.
+  board_rows:
+    type: integer
+    minimum: 2
+    description: Inner corners of the camera's checkerboard along its columns (rows).
+  square_mm:
+    type: number
+    exclusiveMinimum: 0
+    description: Side of one checkerboard square in millimetres.
+  intrinsics:
+    type: string
+    description: Known intrinsics file (YAML or JSON; width, height, fx, fy, cx, cy, distortion; docs/data-formats.md).
+  fov_mask:
+    type: string
+    description: Optional field-of-view mask image of the recorded frames (non-zero inside, the frames' size), used instead of the mask computed from the video.
