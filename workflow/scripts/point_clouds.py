@@ -3,7 +3,8 @@
 import logging
 from pathlib import Path
 
-from endodepth.evaluation.prediction import load_predictions, write_point_cloud
+from endodepth.evaluation.prediction import load_predictions
+from endodepth.inference import write_point_cloud
 from endodepth.rule_log import log_to
 from endodepth.training_data.sparse_video import load_sparse_video
 
