@@ -19,6 +19,7 @@ include: "workflow/rules/smooth_visibility.smk"
 include: "workflow/rules/sparse_data.smk"
 include: "workflow/rules/train.smk"
 include: "workflow/rules/predict.smk"
+include: "workflow/rules/inference.smk"
 include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/report.smk"
 

@@ -119,6 +119,12 @@ evaluation:
     n_points: 3000
     seed: 0
 
+inference:
+  batch_size: 8
+  point_clouds: false
+  preview_height: 256
+  preview_fps: 10.0
+
 imlop:
   theta_max_deg: 15.0
   scale_bound: 0.25

@@ -19,6 +19,7 @@ from endodepth.evaluation.ct import CtOptions
 from endodepth.evaluation.fold import DenseTruthOptions
 from endodepth.evaluation.imlop import ImlopOptions
 from endodepth.evaluation.prediction import PredictionOptions
+from endodepth.inference import InferenceOptions
 from endodepth.learning.model import ModelOptions
 from endodepth.learning.training import TrainingOptions
 from endodepth.synthetic.dataset import SyntheticOptions
@@ -45,6 +46,7 @@ OPTIONS = {
         ModelOptions,
         TrainingOptions,
         PredictionOptions,
+        InferenceOptions,
         DenseTruthOptions,
         CtOptions,
         ImlopOptions,

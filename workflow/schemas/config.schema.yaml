@@ -533,6 +533,30 @@ properties:
             type: integer
             default: 0
             description: Seed of the point sampling; frame f of a video uses seed + f.
+  inference:
+    type: object
+    additionalProperties: false
+    description: Depth for any video from a trained model, no SfM needed (rule `infer`, results/inference/{model}/{video}/; the network grid is sparse_data.height x width, the resolution the model was trained at).
+    properties:
+      batch_size:
+        type: integer
+        minimum: 1
+        default: 8
+        description: Frames per forward pass.
+      point_clouds:
+        type: boolean
+        default: false
+        description: Also write a coloured PLY point cloud per frame (points/NNNNNN.ply, network units, camera frame).
+      preview_height:
+        type: integer
+        minimum: 16
+        default: 256
+        description: Height (pixels) of the preview video preview.mp4 (frame beside colour-mapped depth, both cropped to the crop box).
+      preview_fps:
+        type: number
+        exclusiveMinimum: 0
+        default: 10.0
+        description: Frame rate of the preview video.
   imlop:
     type: object
     additionalProperties: false
