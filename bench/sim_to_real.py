@@ -124,6 +124,8 @@ def main() -> None:
     print(f"\nmean over {len(table)} frames; {used} of the {listed} point observations listed")
     print("project inside the image and the mask with z > 0 and are scored:")
     print(means.to_string(float_format="%.3f"))
+    better = int((table["model_abs_rel"] < table["constant_abs_rel"]).sum())
+    print(f"the model's abs rel is below the constant's in {better} of {len(table)} frames")
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         table.to_csv(args.out, sep="\t", index=False)
