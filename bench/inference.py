@@ -38,29 +38,28 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     config = yaml.safe_load(args.config.read_text())
-    grid = SparseDataOptions.from_config(config["sparse_data"])
     options = InferenceOptions.from_config(config.get("inference", {}))
+    height, width = options.grid(SparseDataOptions.from_config(config["sparse_data"]))
     if args.model is None:
         model = FCDenseNet(ModelOptions.from_config(config["model"])).eval()
     else:
         model = load_model(args.model)
-    width, height = args.size
-    f = 0.55 * width
-    camera = Camera(width, height, f, f, width / 2 - 0.5, height / 2 - 0.5,
-                    fov_centre=(width / 2 - 0.5, height / 2 - 0.5), fov_radius=0.55 * height)  # fmt: skip
+    frame_w, frame_h = args.size
+    f, centre = 0.55 * frame_w, (frame_w / 2 - 0.5, frame_h / 2 - 0.5)
+    camera = Camera(frame_w, frame_h, f, f, *centre, fov_centre=centre, fov_radius=0.55 * frame_h)
     rng = np.random.default_rng(0)
-    images = rng.integers(0, 256, (args.frames, height, width, 3), dtype=np.uint8)
-    predict_depth(model, images[0], camera, height=grid.height, width=grid.width)  # warm-up
+    images = rng.integers(0, 256, (args.frames, frame_h, frame_w, 3), dtype=np.uint8)
+    predict_depth(model, images[0], camera, height=height, width=width)  # warm-up
     start = time.perf_counter()
     for image in images:
-        predict_depth(model, image, camera, height=grid.height, width=grid.width)
+        predict_depth(model, image, camera, height=height, width=width)
     single = args.frames / (time.perf_counter() - start)
-    view = network_view(camera, None, grid.height, grid.width)
+    view = network_view(camera, None, height, width)
     inputs = np.stack([view.network_image(image) for image in images])
     start = time.perf_counter()
     predict_depths(model, inputs, options.batch_size)
     batched = args.frames / (time.perf_counter() - start)
-    print(f"frames {width}x{height}, network grid {grid.width}x{grid.height}, "
+    print(f"frames {frame_w}x{frame_h}, network grid {width}x{height}, "
           f"{args.threads} threads, {args.frames} frames")  # fmt: skip
     print(f"predict_depth, one frame at a time: {single:.1f} frames/s")
     print(f"predict_depths, batches of {options.batch_size}: {batched:.1f} frames/s")

@@ -121,6 +121,8 @@ evaluation:
 
 inference:
   batch_size: 8
+  height: null  # null: sparse_data.height, the training resolution
+  width: null
   point_clouds: false
   preview_height: 256
   preview_fps: 10.0

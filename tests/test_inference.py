@@ -189,3 +189,9 @@ def test_inference_folder_and_its_preview_video(tmp_path):
     assert len(read) == 5 and read[0].shape[0] == 64 and read[0].shape[1] % 2 == 0
     assert read[0].std() > 5  # a picture, not a blank frame
     assert not list(tmp_path.glob(".*tmp*"))  # the temporary folder was renamed
+
+
+def test_network_grid_is_the_training_resolution_unless_set():
+    training = SparseDataOptions(height=64, width=96)
+    assert InferenceOptions().grid(training) == (64, 96)
+    assert InferenceOptions(height=128, width=160).grid(training) == (128, 160)

@@ -75,14 +75,23 @@ DEPTH_PNG_MAX = 65535
 
 @dataclass(frozen=True)
 class InferenceOptions(StageOptions):
-    """Options of the ``infer`` rule (config section ``inference``, see the schema)."""
+    """Options of the ``infer`` rule (config section ``inference``, see the schema).
+
+    ``height, width``: the network grid; ``None`` takes the training resolution
+    (:meth:`grid`)."""
 
     section: ClassVar[str] = "inference"
 
     batch_size: int = 8
+    height: int | None = None
+    width: int | None = None
     point_clouds: bool = False
     preview_height: int = 256
     preview_fps: float = 10.0
+
+    def grid(self, training: SparseDataOptions) -> tuple[int, int]:
+        """Network grid ``(height, width)``: these options', else the training resolution's."""
+        return self.height or training.height, self.width or training.width
 
 
 @dataclass(frozen=True)
@@ -286,20 +295,20 @@ def write_inference(
     folder: str | Path,
     undistorted: UndistortedFolder,
     model: FCDenseNet,
-    network: SparseDataOptions,
+    training: SparseDataOptions,
     options: InferenceOptions,
     device: str = "cpu",
 ) -> int:
     """Predict every frame of an ``undistort`` folder and write the inference folder (layout in
     docs/data-formats.md) under a temporary name, renamed to ``folder`` when complete. The
-    network grid is ``network.height x network.width`` (the model's training resolution).
-    Returns the number of frames."""
+    network grid is ``options.grid(training)``. Returns the number of frames."""
     camera, names = undistorted.camera(), undistorted.image_names()
-    view = network_view(camera, undistorted.mask(), network.height, network.width)
+    height, width = options.grid(training)
+    view = network_view(camera, undistorted.mask(), height, width)
     crop = view.grid.crop
     log.info(
         "%d frames %dx%d, crop box %s, network grid %dx%d",
-        len(names), camera.width, camera.height, crop, network.width, network.height,
+        len(names), camera.width, camera.height, crop, width, height,
     )  # fmt: skip
     inputs = np.stack([view.network_image(undistorted.read_image(name)) for name in names])
     depths = predict_depths(model, inputs, options.batch_size, device)
@@ -316,7 +325,7 @@ def write_inference(
         pd.DataFrame(rows).to_csv(out / "frames.tsv", sep="\t", index=False)
         summary = {
             "depth_unit": "network units (depth up to a global scale)",
-            "network": {"height": network.height, "width": network.width},
+            "network": {"height": height, "width": width},
             "crop": {"x0": crop.x0, "y0": crop.y0, "width": crop.width, "height": crop.height},
             "preview_depth_range": [near, far],
             "frames": len(names),

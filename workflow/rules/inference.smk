@@ -23,7 +23,7 @@ rule infer:
         runtime=30,
     params:
         inference=config["inference"],
-        sparse_data=config["sparse_data"],
+        training_grid={key: config["sparse_data"][key] for key in ["height", "width"]},
         device=config["training"]["device"],
     script:
         "../scripts/infer.py"

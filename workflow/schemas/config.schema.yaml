@@ -536,13 +536,25 @@ properties:
   inference:
     type: object
     additionalProperties: false
-    description: Depth for any video from a trained model, no SfM needed (rule `infer`, results/inference/{model}/{video}/; the network grid is sparse_data.height x width, the resolution the model was trained at).
+    description: Depth for any video from a trained model, no SfM needed (rule `infer`, results/inference/{model}/{video}/).
     properties:
       batch_size:
         type: integer
         minimum: 1
         default: 8
         description: Frames per forward pass.
+      height:
+        type: [integer, "null"]
+        minimum: 32
+        multipleOf: 32
+        default: null
+        description: Network grid height the frames are resized to; null takes sparse_data.height, the resolution the pipeline's models are trained at (set it for a model trained at another resolution).
+      width:
+        type: [integer, "null"]
+        minimum: 32
+        multipleOf: 32
+        default: null
+        description: Network grid width; null takes sparse_data.width.
       point_clouds:
         type: boolean
         default: false

@@ -18,7 +18,7 @@ count = write_inference(
     snakemake.output[0],
     read_undistorted(snakemake.input.undistorted),
     load_model(snakemake.input.model, map_location=device),
-    SparseDataOptions.from_config(snakemake.params.sparse_data),
+    SparseDataOptions.from_config(snakemake.params.training_grid),
     InferenceOptions.from_config(snakemake.params.inference),
     device=str(device),
 )
