@@ -195,3 +195,13 @@ def test_network_grid_is_the_training_resolution_unless_set():
     training = SparseDataOptions(height=64, width=96)
     assert InferenceOptions().grid(training) == (64, 96)
     assert InferenceOptions(height=128, width=160).grid(training) == (128, 160)
+
+
+def test_a_frame_of_another_size_is_named(tmp_path):
+    cam = camera(0.5)
+    undistorted = undistorted_folder(tmp_path / "undistorted", cam, 2)
+    assert cv2.imwrite(str(undistorted.images / frame_name(3)), np.zeros((20, 30, 3), np.uint8))
+    network = SparseDataOptions(height=HEIGHT, width=WIDTH)
+    with pytest.raises(ValueError, match="000003.png.*does not match the camera"):
+        write_inference(tmp_path / "out", undistorted, model(), network, InferenceOptions())
+    assert not (tmp_path / "out").exists()

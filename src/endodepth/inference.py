@@ -259,6 +259,17 @@ def _write_image(path: Path, image: np.ndarray) -> None:
         raise OSError(f"OpenCV could not write {path}; is the disk full or the folder writable?")
 
 
+def _network_input(undistorted: UndistortedFolder, name: str, view: NetworkView) -> np.ndarray:
+    """Network-grid frame of the undistorted image ``name``; ``ValueError`` naming the file."""
+    try:
+        return view.network_image(undistorted.read_image(name))
+    except (ValueError, cv2.error) as error:
+        raise ValueError(
+            f"{undistorted.images / name}: {error}; every frame of the folder must be a "
+            f"{view.camera.width}x{view.camera.height} RGB image (camera.json): rerun undistort"
+        ) from error
+
+
 def _write_frames(
     out: Path,
     undistorted: UndistortedFolder,
@@ -310,7 +321,7 @@ def write_inference(
         "%d frames %dx%d, crop box %s, network grid %dx%d",
         len(names), camera.width, camera.height, crop, width, height,
     )  # fmt: skip
-    inputs = np.stack([view.network_image(undistorted.read_image(name)) for name in names])
+    inputs = np.stack([_network_input(undistorted, name, view) for name in names])
     depths = predict_depths(model, inputs, options.batch_size, device)
     near, far = (float(q) for q in np.percentile(depths[:, view.mask], [1, 99]))
     rows: list[dict] = []
