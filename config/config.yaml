@@ -125,6 +125,14 @@ evaluation:
     landmark_tolerance_mm: 5.0
     seed: 0
 
+inference:
+  batch_size: 8
+  height: null  # null: sparse_data.height, the training resolution
+  width: null
+  point_clouds: false
+  preview_height: 256
+  preview_fps: 10.0
+
 imlop:
   theta_max_deg: 15.0
   scale_bound: 0.25

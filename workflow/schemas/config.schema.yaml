@@ -547,6 +547,42 @@ properties:
             exclusiveMinimum: 0
             default: 5.0
             description: Every landmark (x_mm, y_mm, z_mm) must lie within this distance of the CT surface, else the run stops naming both files (the units rule, docs/evaluation.md; a mesh in other units than mm fails it).
+  inference:
+    type: object
+    additionalProperties: false
+    description: Depth for any video from a trained model, no SfM needed (rule `infer`, results/inference/{model}/{video}/).
+    properties:
+      batch_size:
+        type: integer
+        minimum: 1
+        default: 8
+        description: Frames per forward pass.
+      height:
+        type: [integer, "null"]
+        minimum: 32
+        multipleOf: 32
+        default: null
+        description: Network grid height the frames are resized to; null takes sparse_data.height, the resolution the pipeline's models are trained at (set it for a model trained at another resolution).
+      width:
+        type: [integer, "null"]
+        minimum: 32
+        multipleOf: 32
+        default: null
+        description: Network grid width; null takes sparse_data.width.
+      point_clouds:
+        type: boolean
+        default: false
+        description: Also write a coloured PLY point cloud per frame (points/NNNNNN.ply, network units, camera frame).
+      preview_height:
+        type: integer
+        minimum: 16
+        default: 256
+        description: Height (pixels) of the preview video preview.mp4 (frame beside colour-mapped depth, both cropped to the crop box).
+      preview_fps:
+        type: number
+        exclusiveMinimum: 0
+        default: 10.0
+        description: Frame rate of the preview video.
   imlop:
     type: object
     additionalProperties: false
