@@ -31,8 +31,7 @@ GRID = GridMapping(
     raw=Camera(320, 288, 180.0, 182.0, 161.0, 142.5, tuple(DISTORTION)),
     undistorted=Camera.pinhole(UNDISTORTED_K, 320, 288),
     crop=CropBox(x0=32, y0=40, width=256, height=192),
-    height=96,
-    width=128,
+    network=Camera.pinhole(TRAIN_K, 128, 96),
 )
 
 

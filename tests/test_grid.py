@@ -9,14 +9,14 @@ import pytest
 
 from endodepth.camera import Camera
 from endodepth.geometry import pixel_grid
-from endodepth.grid import CropBox, GridMapping, read_grid, write_grid
-from endodepth.training_data.sparse_data import crop_box, crop_intrinsics, network_grid
+from endodepth.grid import CropBox, GridMapping, crop_intrinsics, read_grid, write_grid
+from endodepth.training_data.sparse_data import crop_box, network_grid
 
 RAW = Camera(320, 288, 180.0, 182.0, 161.0, 142.5, (-0.28, 0.09, 0.001, -0.0005, 0.0))
 UNDISTORTED = Camera.pinhole(RAW.K, RAW.width, RAW.height)
 CROP = CropBox(x0=29, y0=21, width=262, height=196)
-GRID = GridMapping(RAW, UNDISTORTED, CROP, height=96, width=128)
 NETWORK_K = crop_intrinsics(UNDISTORTED.K, CROP, 96, 128)
+GRID = GridMapping(RAW, UNDISTORTED, CROP, Camera.pinhole(NETWORK_K, 128, 96))
 
 
 def network_pixels() -> np.ndarray:

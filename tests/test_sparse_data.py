@@ -7,11 +7,11 @@ import torch
 from kornia.geometry.camera.perspective import project_points as kornia_project
 
 from endodepth.geometry import make_pose, transform
+from endodepth.grid import crop_intrinsics
 from endodepth.training_data.sparse_data import (
     SparseDataOptions,
     build_sparse_video,
     crop_box,
-    crop_intrinsics,
     project_visible_points,
     resize_frame,
     soft_mask_weights,

@@ -4,7 +4,7 @@ The ``undistort`` stage resamples a raw (distorted) frame to a pinhole camera wi
 calibration's ``K``; the ``sparse_data`` stage crops the undistorted frame to a box around the
 field of view and resizes the box to the network grid ``height x width``. A
 :class:`GridMapping` holds what these steps need (the raw camera, the undistorted camera, the crop
-box, the network size) and maps pixel coordinates through them. The sparse_data stage writes it
+box, the network grid's pinhole camera) and maps pixel coordinates through them. The sparse_data stage writes it
 (``sparse/grid.json``, :func:`write_grid`); evaluation reads it (:func:`read_grid`).
 
 Pixels follow OpenCV throughout: the centre of the top-left pixel is (0, 0), ``u`` to the
@@ -29,7 +29,7 @@ from endodepth.camera import (
     write_description,
 )
 
-__all__ = ["GRID_SCHEMA", "CropBox", "GridMapping", "read_grid", "write_grid"]
+__all__ = ["GRID_SCHEMA", "CropBox", "GridMapping", "crop_intrinsics", "read_grid", "write_grid"]
 
 _SIZE = {"type": "integer", "minimum": 1}
 _CAMERA = {key: value for key, value in CAMERA_SCHEMA.items() if key != "$schema"}
@@ -37,7 +37,7 @@ GRID_SCHEMA = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "grid file (grid.json, endodepth.grid.GridMapping)",
     "type": "object",
-    "required": ["raw_camera", "undistorted_camera", "crop", "network"],
+    "required": ["raw_camera", "undistorted_camera", "crop", "network_camera"],
     "properties": {
         "pixel_convention": {"const": PIXEL_CONVENTION},
         "raw_camera": _CAMERA,
@@ -53,12 +53,7 @@ GRID_SCHEMA = {
                 "height": _SIZE,
             },
         },
-        "network": {
-            "type": "object",
-            "description": "size of the network grid the crop box is resized to",
-            "required": ["width", "height"],
-            "properties": {"width": _SIZE, "height": _SIZE},
-        },
+        "network_camera": _CAMERA,
     },
 }
 
@@ -73,6 +68,19 @@ class CropBox:
     height: int
 
 
+def crop_intrinsics(K: np.ndarray, box: CropBox, height: int, width: int) -> np.ndarray:
+    """``K: (3, 3)`` after cropping to ``box`` and resizing to ``height x width``.
+
+    With OpenCV pixel centres a resize by ``s`` maps ``u`` to ``(u + 0.5) s - 0.5``.
+    """
+    sx, sy = width / box.width, height / box.height
+    adjusted = np.array(K, dtype=np.float64)
+    adjusted[0, 0], adjusted[1, 1] = K[0, 0] * sx, K[1, 1] * sy
+    adjusted[0, 2] = (K[0, 2] - box.x0 + 0.5) * sx - 0.5
+    adjusted[1, 2] = (K[1, 2] - box.y0 + 0.5) * sy - 0.5
+    return adjusted
+
+
 @dataclass(frozen=True)
 class GridMapping:
     """How the network grid ``height x width`` relates to a raw video frame.
@@ -81,19 +89,28 @@ class GridMapping:
         raw: the calibrated camera of the raw frames (with distortion).
         undistorted: the pinhole camera of the undistorted frames.
         crop: the box of the undistorted image that is resized to the network grid.
-        height, width: the network grid (training resolution).
+        network: the pinhole camera of the network grid (training resolution): the camera of
+            the sparse data (``sparse/camera.json``), so that the mapping and the network's
+            intrinsics agree to the last bit.
     """
 
     raw: Camera
     undistorted: Camera
     crop: CropBox
-    height: int
-    width: int
+    network: Camera
 
     @property
-    def _scale(self) -> np.ndarray:
-        """Resize factors ``(2,)`` from the crop box to the network grid, (u, v)."""
-        return np.array([self.width / self.crop.width, self.height / self.crop.height])
+    def height(self) -> int:
+        return self.network.height
+
+    @property
+    def width(self) -> int:
+        return self.network.width
+
+    @property
+    def network_K(self) -> np.ndarray:
+        """Pinhole matrix ``(3, 3)`` of the network grid."""
+        return self.network.K
 
     @property
     def _origin(self) -> np.ndarray:
@@ -113,6 +130,17 @@ class GridMapping:
         distorted = distort(normalised, np.asarray(self.raw.distortion))
         return distorted * np.diag(raw_K)[:2] + raw_K[:2, 2]
 
+    def network_from_undistorted(self, uv: np.ndarray) -> np.ndarray:
+        """Undistorted pixels ``(..., 2)`` -> network-grid pixels: the crop and resize, written as
+        the affine map between the two pinhole cameras, ``K_network K_undistorted^-1``."""
+        K, K_net = self.undistorted.K, self.network_K
+        return (uv - K[:2, 2]) * (np.diag(K_net)[:2] / np.diag(K)[:2]) + K_net[:2, 2]
+
+    def undistorted_from_network(self, uv: np.ndarray) -> np.ndarray:
+        """Network-grid pixels ``(..., 2)`` -> undistorted pixels (inverse of the above)."""
+        K, K_net = self.undistorted.K, self.network_K
+        return (uv - K_net[:2, 2]) * (np.diag(K)[:2] / np.diag(K_net)[:2]) + K[:2, 2]
+
     def cropped_from_undistorted(self, uv: np.ndarray) -> np.ndarray:
         """Undistorted pixels ``(..., 2)`` -> pixels of the crop box."""
         return uv - self._origin
@@ -123,23 +151,19 @@ class GridMapping:
 
     def network_from_cropped(self, uv: np.ndarray) -> np.ndarray:
         """Pixels of the crop box ``(..., 2)`` -> network-grid pixels (the resize)."""
-        return (uv + 0.5) * self._scale - 0.5
+        return self.network_from_undistorted(self.undistorted_from_cropped(uv))
 
     def cropped_from_network(self, uv: np.ndarray) -> np.ndarray:
         """Network-grid pixels ``(..., 2)`` -> pixels of the crop box."""
-        return (uv + 0.5) / self._scale - 0.5
+        return self.cropped_from_undistorted(self.undistorted_from_network(uv))
 
     def network_from_raw(self, uv: np.ndarray) -> np.ndarray:
         """Raw pixels ``(N, 2)`` (e.g. landmarks picked on a video frame) -> network grid."""
-        return self.network_from_cropped(
-            self.cropped_from_undistorted(self.undistorted_from_raw(uv))
-        )
+        return self.network_from_undistorted(self.undistorted_from_raw(uv))
 
     def raw_from_network(self, uv: np.ndarray) -> np.ndarray:
         """Network-grid pixels ``(..., 2)`` -> raw pixels."""
-        return self.raw_from_undistorted(
-            self.undistorted_from_cropped(self.cropped_from_network(uv))
-        )
+        return self.raw_from_undistorted(self.undistorted_from_network(uv))
 
     def to_dict(self) -> dict:
         """JSON-ready description, the ``grid.json`` format (:data:`GRID_SCHEMA`)."""
@@ -149,19 +173,18 @@ class GridMapping:
             "raw_camera": self.raw.to_dict(),
             "undistorted_camera": self.undistorted.to_dict(),
             "crop": {"x0": crop.x0, "y0": crop.y0, "width": crop.width, "height": crop.height},
-            "network": {"width": self.width, "height": self.height},
+            "network_camera": self.network.to_dict(),
         }
 
     @classmethod
     def from_dict(cls, description: dict) -> GridMapping:
         """Inverse of :meth:`to_dict`."""
-        crop, network = description["crop"], description["network"]
+        crop, network = description["crop"], description["network_camera"]
         return cls(
             raw=Camera.from_dict(description["raw_camera"]),
             undistorted=Camera.from_dict(description["undistorted_camera"]),
             crop=CropBox(int(crop["x0"]), int(crop["y0"]), int(crop["width"]), int(crop["height"])),
-            height=int(network["height"]),
-            width=int(network["width"]),
+            network=Camera.from_dict(network),
         )
 
 

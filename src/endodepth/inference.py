@@ -5,7 +5,7 @@ the field of view and resized to a fixed network grid (the ``sparse_data`` stage
 any camera is brought to that grid by the same rule (:func:`network_view`): the crop box around
 the field-of-view mask with the network's aspect ratio (``sparse_data.crop_box``), resized to
 ``height x width`` (``sparse_data.resize_frame``), the intrinsics adjusted
-(``sparse_data.crop_intrinsics``). The predicted depth is resized back to the crop box (bilinear,
+(``grid.crop_intrinsics``). The predicted depth is resized back to the crop box (bilinear,
 OpenCV pixel centres, the inverse of the grid mapping's resize) and placed on the **undistorted
 grid** of the input camera, NaN outside the crop box and the field of view; it back-projects with
 the input camera's ``K`` (:func:`endodepth.geometry.backproject`). A camera of another resolution
@@ -46,7 +46,6 @@ from endodepth.learning.model import FCDenseNet, to_network_input
 from endodepth.options import StageOptions
 from endodepth.training_data.sparse_data import (
     SparseDataOptions,
-    crop_intrinsics,
     network_grid,
     resize_frame,
     resize_mask,
@@ -162,7 +161,7 @@ def network_view(
             f"({camera.height}, {camera.width})"
         )
     grid = network_grid(camera, camera, mask, height, width)
-    K = crop_intrinsics(camera.K, grid.crop, height, width)
+    K = grid.network_K
     return NetworkView(camera, mask, grid, K, resize_mask(mask, grid.crop, height, width))
 
 

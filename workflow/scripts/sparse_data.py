@@ -24,13 +24,6 @@ undistorted = read_undistorted(snakemake.input.undistorted)
 model = read_model(snakemake.input.model)
 points = pd.read_parquet(snakemake.input.points)
 fov_mask = undistorted.mask()
-grid = network_grid(
-    load_calibration(snakemake.input.calibration).camera,
-    undistorted.camera(),
-    fov_mask,
-    options.height,
-    options.width,
-)
 video = build_sparse_video(
     read_image=lambda j: undistorted.read_image(model.image_names[j]),
     fov_mask=fov_mask,
@@ -41,6 +34,14 @@ video = build_sparse_video(
     visibility=pd.read_parquet(snakemake.input.visibility),
     options=options,
     divisor=size_divisor(snakemake.params.down_blocks),
+)
+grid = network_grid(
+    load_calibration(snakemake.input.calibration).camera,
+    undistorted.camera(),
+    fov_mask,
+    options.height,
+    options.width,
+    network_K=video.K,
 )
 with atomic_path(snakemake.output.sparse) as folder:
     save_sparse_video(folder, video)

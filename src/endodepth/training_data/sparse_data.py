@@ -1,7 +1,7 @@
 """Sparse-form training data of one video (paper, "Training Data").
 
 The undistorted frames are cropped to the field of view and downsampled to the training
-resolution; the intrinsics follow (:func:`crop_intrinsics`), and :func:`network_grid` records the
+resolution; the intrinsics follow (:func:`endodepth.grid.crop_intrinsics`), and :func:`network_grid` records the
 crop as the :class:`endodepth.grid.GridMapping` of the video (``sparse/grid.json``). Each filtered SfM point gets the
 sparse soft mask value of eq. 5, ``1 - exp(-n / sigma)`` with ``n`` the number of frames that
 see it and ``sigma`` the mean of ``n`` over the points; every (smoothed) visible point is
@@ -22,7 +22,7 @@ import pandas as pd
 
 from endodepth.camera import Camera
 from endodepth.geometry import project
-from endodepth.grid import CropBox, GridMapping
+from endodepth.grid import CropBox, GridMapping, crop_intrinsics
 from endodepth.options import StageOptions
 from endodepth.training_data.sparse_video import SparseVideo
 
@@ -30,7 +30,6 @@ __all__ = [
     "SparseDataOptions",
     "build_sparse_video",
     "crop_box",
-    "crop_intrinsics",
     "network_grid",
     "project_visible_points",
     "resize_frame",
@@ -72,25 +71,24 @@ def crop_box(mask: np.ndarray, height: int, width: int) -> CropBox:
     return CropBox(left, top, crop_w, crop_h)
 
 
-def crop_intrinsics(K: np.ndarray, box: CropBox, height: int, width: int) -> np.ndarray:
-    """``K: (3, 3)`` after cropping to ``box`` and resizing to ``height x width``.
-
-    With OpenCV pixel centres a resize by ``s`` maps ``u`` to ``(u + 0.5) s - 0.5``.
-    """
-    sx, sy = width / box.width, height / box.height
-    adjusted = np.array(K, dtype=np.float64)
-    adjusted[0, 0], adjusted[1, 1] = K[0, 0] * sx, K[1, 1] * sy
-    adjusted[0, 2] = (K[0, 2] - box.x0 + 0.5) * sx - 0.5
-    adjusted[1, 2] = (K[1, 2] - box.y0 + 0.5) * sy - 0.5
-    return adjusted
-
-
 def network_grid(
-    raw: Camera, undistorted: Camera, fov_mask: np.ndarray, height: int, width: int
+    raw: Camera,
+    undistorted: Camera,
+    fov_mask: np.ndarray,
+    height: int,
+    width: int,
+    network_K: np.ndarray | None = None,
 ) -> GridMapping:
     """The grid mapping of a video: ``raw`` (calibrated) camera, ``undistorted`` pinhole camera,
-    the :func:`crop_box` of ``fov_mask: (H0, W0)`` bool and the network size ``height x width``."""
-    return GridMapping(raw, undistorted, crop_box(fov_mask, height, width), height, width)
+    the :func:`crop_box` of ``fov_mask: (H0, W0)`` bool and the network grid ``height x width``.
+
+    ``network_K: (3, 3)``: the network camera's matrix where it is known (the sparse data's
+    ``K``, cropped from the SfM camera); by default :func:`crop_intrinsics` of ``undistorted``.
+    """
+    box = crop_box(fov_mask, height, width)
+    if network_K is None:
+        network_K = crop_intrinsics(undistorted.K, box, height, width)
+    return GridMapping(raw, undistorted, box, Camera.pinhole(network_K, width, height))
 
 
 def resize_frame(image: np.ndarray, box: CropBox, height: int, width: int) -> np.ndarray:
