@@ -3,7 +3,8 @@
 Each case asserts that the message names the file (or config key) and the cause, that the
 failing job leaves no output as if complete, and, in the workflow runs, that other videos'
 outputs are untouched. Unit-level cases call the stage's library functions on tiny generated
-files; the workflow cases (marked ``slow``) run the real Snakemake on a tiny config. A full disk
+files; the workflow cases (marked ``slow``) run the real Snakemake on a tiny config, all in one
+working directory and one batch of runs (``workflow_runner.snakemake_runs``). A full disk
 is simulated with ``RLIMIT_FSIZE`` (a write past the limit fails with EFBIG; Python ignores
 SIGXFSZ), so it needs no root.
 """
@@ -25,7 +26,7 @@ import torch
 import trimesh
 import yaml
 from training_data_scene import render_checkerboard, render_terrain
-from workflow_runner import REPOSITORY, snakemake
+from workflow_runner import REPOSITORY, Run, RunResult, snakemake_runs
 
 from endodepth.camera import Camera
 from endodepth.evaluation.ct import check_ct_units, read_landmarks, read_surface
@@ -33,7 +34,12 @@ from endodepth.learning.device import resolve_device
 from endodepth.learning.model import ModelOptions
 from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
 from endodepth.synthetic.surface_scene import make_video, surface_mesh
-from endodepth.training_data.calibration import CalibrationOptions, calibrate_camera
+from endodepth.training_data.calibration import (
+    CalibrationError,
+    CalibrationOptions,
+    Checkerboard,
+    calibrate_camera,
+)
 from endodepth.training_data.sparse_video import save_sparse_video
 from endodepth.training_data.undistortion import write_undistorted
 from endodepth.video import read_frames, write_image, write_video
@@ -103,9 +109,13 @@ def test_image_write_failure_names_the_file(tmp_path):
 
 def test_calibration_video_without_board():
     blank = np.full((6, 120, 160, 3), 120, np.uint8)
+    board = Checkerboard(inner_corners=(9, 6), square_mm=2.0)
     options = CalibrationOptions.from_config({"min_views": 3})
-    with pytest.raises(Exception, match=r"blank\.mp4: the 9x6 checkerboard was found in 0 of 6"):
-        calibrate_camera(blank, options, source="data/blank.mp4")
+    pattern = (
+        r"blank\.mp4: the 9x6 checkerboard was found in 0 of 6 .* board_columns and board_rows"
+    )
+    with pytest.raises(CalibrationError, match=pattern):
+        calibrate_camera(blank, board, options, source="data/blank.mp4")
 
 
 # ---- undistort ---------------------------------------------------------------------------------
@@ -289,13 +299,15 @@ train(TrainingOptions.from_config(options), ModelOptions.from_config(model), fol
 """
 
 
-@pytest.fixture
+@contextlib.contextmanager
 def one_thread():
     """Tiny models: one thread is faster, and immune to a busy second core."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")
@@ -309,8 +321,17 @@ def sparse_folders(tmp_path_factory):
 
 
 def train_in_process(folders, out: Path) -> None:
-    train(TrainingOptions.from_config(TRAINING), MODEL, folders[:2], folders[2:],
-          TrainingOutputs.in_folder(out))  # fmt: skip
+    with one_thread():
+        train(TrainingOptions.from_config(TRAINING), MODEL, folders[:2], folders[2:],
+              TrainingOutputs.in_folder(out))  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def full_training(sparse_folders, tmp_path_factory) -> Path:
+    """One uninterrupted training: the reference of the determinism and resume cases."""
+    out = tmp_path_factory.mktemp("full")
+    train_in_process(sparse_folders, out)
+    return out
 
 
 def start_training(folders, out: Path) -> subprocess.Popen:
@@ -319,20 +340,21 @@ def start_training(folders, out: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-c", TRAIN_SCRIPT, argument])
 
 
-def test_training_is_deterministic(sparse_folders, tmp_path, one_thread):
-    train_in_process(sparse_folders, tmp_path / "one")
+def test_training_is_deterministic(sparse_folders, full_training, tmp_path):
     train_in_process(sparse_folders, tmp_path / "two")
-    model = (tmp_path / "one" / "model.pt").read_bytes()
+    model = (full_training / "model.pt").read_bytes()
     assert (tmp_path / "two" / "model.pt").read_bytes() == model
     columns = ["epoch", "train_loss", "val_loss", "val_sfl", "val_dcl", "lr"]
-    one, two = (pd.read_csv(tmp_path / run / "training_curves.csv") for run in ["one", "two"])
+    one, two = (
+        pd.read_csv(run / "training_curves.csv") for run in [full_training, tmp_path / "two"]
+    )
     pd.testing.assert_frame_equal(one[columns], two[columns])
     assert len(one) == TRAINING["epochs"]
 
 
 @pytest.mark.slow
 def test_killed_training_leaves_no_model_and_resumes_byte_identical(
-    sparse_folders, tmp_path, one_thread
+    sparse_folders, full_training, tmp_path
 ):
     killed = tmp_path / "killed"
     process = start_training(sparse_folders, killed)
@@ -351,65 +373,243 @@ def test_killed_training_leaves_no_model_and_resumes_byte_identical(
         assert not (killed / name).exists(), name
     assert (killed / "checkpoints" / "best.pt").is_file()
     train_in_process(sparse_folders, killed)  # the rerun resumes
-    train_in_process(sparse_folders, tmp_path / "full")
-    model = (tmp_path / "full" / "model.pt").read_bytes()
+    model = (full_training / "model.pt").read_bytes()
     assert (killed / "model.pt").read_bytes() == model
     columns = ["epoch", "train_loss", "val_loss", "lr"]
     resumed = pd.read_csv(killed / "training_curves.csv")[columns]
     pd.testing.assert_frame_equal(
-        resumed, pd.read_csv(tmp_path / "full/training_curves.csv")[columns]
+        resumed, pd.read_csv(full_training / "training_curves.csv")[columns]
     )
 
 
 # ---- the workflow: config and sheet checks at start, cross-video failures ---------------------
+#
+# All workflow cases share one working directory and one batch of Snakemake runs (the module
+# fixture ``runs``, in the order below): v1 is built first, then the failing runs each say what
+# they changed under v1's outputs, and the dry runs (config and sheet checks) what they changed
+# under results/. Each case then asserts on its own run.
 
 
 def tiny_workflow_config() -> dict:
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
-    config |= {"videos": "config/videos.tsv", "folds": {"test": ["p1"], "validation": ["p2"]}}
+    config |= {
+        "videos": "config/videos.tsv",
+        "cameras": "config/cameras.tsv",
+        "folds": {"test": ["p1"], "validation": ["p2"]},
+    }
     config["calibration"]["min_views"] = 6
     return config
 
 
-SHEET_COLUMNS = ["video", "patient", "camera", "calibration_video", "video_file"]
-
-
-def write_sheet(path: Path, rows: list[list[str]], extra: list[str] = ()) -> None:
-    lines = ["\t".join(SHEET_COLUMNS + list(extra))] + ["\t".join(row) for row in rows]
-    path.write_text("\n".join(lines) + "\n")
-
-
-GOOD_ROWS = [
-    ["v1", "p1", "cam1", "data/calib.mp4", "data/v1.mp4"],
-    ["v2", "p2", "cam1", "data/calib.mp4", "data/v2.mp4"],
+SHEET_COLUMNS = ["video", "patient", "camera", "video_file"]
+CAMERA_COLUMNS = ["camera", "calibration", "board_columns", "board_rows", "square_mm", "intrinsics"]
+GOOD_ROWS = [["v1", "p1", "cam1", "data/v1.mp4"], ["v2", "p2", "cam1", "data/v2.mp4"]]
+GOOD_CAMERAS = [
+    ["cam1", "data/calib.mp4", "9", "6", "2.0", ""],
+    ["cam2", "data/blank.mp4", "9", "6", "2.0", ""],
 ]
 
 
-@pytest.fixture(scope="module")
-def workdir(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("faults")
+def write_table(path: Path, columns: list[str], rows: list[list[str]]) -> None:
+    path.write_text("\n".join("\t".join(row) for row in [columns, *rows]) + "\n")
+
+
+def write_case(workdir: Path, name: str, change: dict, videos=None, cameras=None, extra=()):
+    """``config/NAME.yaml``: the tiny config with ``change`` (a section's keys), pointing at
+    ``config/NAME.tsv`` (video rows ``videos``, columns + ``extra``) and
+    ``config/NAME.cameras.tsv`` (camera rows ``cameras``) where given."""
+    config = tiny_workflow_config()
+    for section, values in change.items():
+        config[section] = values if section == "folds" else config[section] | values
+    if videos is not None:
+        write_table(workdir / f"config/{name}.tsv", SHEET_COLUMNS + list(extra), videos)
+        config["videos"] = f"config/{name}.tsv"
+    if cameras is not None:
+        write_table(workdir / f"config/{name}.cameras.tsv", CAMERA_COLUMNS, cameras)
+        config["cameras"] = f"config/{name}.cameras.tsv"
+    (workdir / f"config/{name}.yaml").write_text(yaml.safe_dump(config))
+
+
+def with_config(name: str, *arguments: str) -> tuple[str, ...]:
+    """``arguments`` then ``--configfile config/NAME.yaml`` (last: it takes several files)."""
+    return (*arguments, "--configfile", f"config/{name}.yaml")
+
+
+CONFIG_CASES = {
+    "validation_is_test": (
+        {"folds": {"test": ["p1"], "validation": ["p1"]}},
+        [r"patients \['p1'\] are both test patients and validation subjects"],
+    ),
+    "frame_interval": ({"training": {"frame_interval": [30, 5]}}, [r"frame_interval is \[30, 5\]"]),
+    "lr_order": (
+        {"training": {"lr_min": 0.01, "lr_max": 0.001}},
+        [r"lr_min \(0\.01\) exceeds lr_max"],
+    ),
+    "device": ({"training": {"device": "tpu9"}}, [r"training\.device is 'tpu9'"]),
+    "epochs_type": (
+        {"training": {"epochs": "ten"}},
+        [r"epochs", r"'ten' is not of type 'integer'"],
+    ),
+    "unknown_key": ({"undistort": {"frame_stepp": 2}}, [r"frame_stepp"]),
+}
+
+# name: (video rows or None, extra video columns, camera rows or None, patterns); the message
+# must also name the sheet: the camera sheet where the case gives camera rows, else the video one
+SHEET_CASES = {
+    "missing_video": (
+        [["v1", "p1", "cam1", "data/nothere.mp4"], GOOD_ROWS[1]],
+        [],
+        None,
+        [r"row 1 \(video v1\), column video_file: data/nothere\.mp4 does not exist"],
+    ),
+    "duplicate_id": (
+        [GOOD_ROWS[0], GOOD_ROWS[0], GOOD_ROWS[1]],
+        [],
+        None,
+        [r"video ids must be unique; repeated: \['v1'\]"],
+    ),
+    "path_in_id": (
+        [["../../x", "p1", "cam1", "data/v1.mp4"], GOOD_ROWS[1]],
+        [],
+        None,
+        [r"is invalid", r"row 1 \(video \.\./\.\./x\), column video: '\.\./\.\./x' does not match"],
+    ),
+    "shell_in_file": (
+        [["v1", "p1", "cam1", "data/v1.mp4; touch pwned"], GOOD_ROWS[1]],
+        [],
+        None,
+        [r"column video_file: data/v1\.mp4; touch pwned does not exist"],
+    ),
+    "unknown_camera": (
+        [["v1", "p1", "cam9", "data/v1.mp4"], GOOD_ROWS[1]],
+        [],
+        None,
+        [r"row 1 \(video v1\), column camera: cam9 is not in the camera sheet"],
+    ),
+    "empty_segment": (
+        [GOOD_ROWS[0] + ["10", "5"], GOOD_ROWS[1] + ["", ""]],
+        ["start", "end"],
+        None,
+        [r"row 1 \(video v1\), columns start and end: the segment \[10, 5\) is empty"],
+    ),
+    # one camera, two calibrations (the old sheet's calibration_video per row): now one
+    # camera row, either a recording or an intrinsics file
+    "camera_twice": (
+        None,
+        [],
+        [GOOD_CAMERAS[0], ["cam1", "data/blank.mp4", "9", "6", "2.0", ""]],
+        [r"camera ids must be unique; repeated: \['cam1'\]"],
+    ),
+    "recording_and_intrinsics": (
+        None,
+        [],
+        [GOOD_CAMERAS[0][:5] + ["data/intrinsics.yaml"], GOOD_CAMERAS[1]],
+        [r"row 1 \(camera cam1\), columns calibration and intrinsics: give exactly one"],
+    ),
+    "no_recording_nor_intrinsics": (
+        None,
+        [],
+        [["cam1", "", "", "", "", ""], GOOD_CAMERAS[1]],
+        [r"row 1 \(camera cam1\), columns calibration and intrinsics: give exactly one"],
+    ),
+    "missing_recording": (
+        None,
+        [],
+        [["cam1", "data/gone.mp4", "9", "6", "2.0", ""], GOOD_CAMERAS[1]],
+        [r"row 1 \(camera cam1\), column calibration: data/gone\.mp4 does not exist"],
+    ),
+    "ct_without_landmarks": (
+        [GOOD_ROWS[0] + ["data/v1.mp4", ""], GOOD_ROWS[1] + ["", ""]],
+        ["ct_surface", "landmarks"],
+        None,
+        [r"video v1 names a ct_surface file but no landmarks"],
+    ),
+    "removed_landmarks": (
+        [GOOD_ROWS[0] + ["data/v1.mp4", "data/removed.csv"], GOOD_ROWS[1] + ["", ""]],
+        ["ct_surface", "landmarks"],
+        None,
+        [r"row 1 \(video v1\), column landmarks: data/removed\.csv does not exist"],
+    ),
+    "unknown_test_patient": (
+        [["v1", "p9", "cam1", "data/v1.mp4"], GOOD_ROWS[1]],
+        [],
+        None,
+        [r"folds\.test: patients \['p1'\] are not in the video sheet"],
+    ),
+}
+
+BAD_VIDEOS = ["empty", "fake", "cut", "noboard"]
+BAD_VIDEO_ROWS = [
+    ["empty", "p2", "cam1", "data/empty.mp4"],
+    ["fake", "p2", "cam1", "data/fake.mp4"],
+    ["cut", "p2", "cam1", "data/cut.mp4"],
+    ["noboard", "p2", "cam2", "data/v2.mp4"],
+]
+V1 = ("results/videos/v1",)
+
+
+def make_workdir(root: Path) -> None:
+    """Data (good and bad videos, an intrinsics file) and the configs and sheets of every case."""
     for folder in ["data", "config"]:
         (root / folder).mkdir()
     write_video(root / "data/v1.mp4", render_terrain(16, seed=7).frames, 10)
     write_video(root / "data/v2.mp4", render_terrain(16, seed=8).frames, 10)
     write_video(root / "data/calib.mp4", render_checkerboard(20, seed=2), 10)
     write_video(root / "data/blank.mp4", np.full((8, 200, 240, 3), 120, np.uint8), 10)
+    noise = np.random.default_rng(1).integers(0, 255, (8, 200, 240, 3), dtype=np.uint8)
+    write_video(root / "data/noise.mp4", noise, 10)
     (root / "data/empty.mp4").write_bytes(b"")
     (root / "data/fake.mp4").write_text("not a video\n" * 50)
     data = (root / "data/v2.mp4").read_bytes()
     (root / "data/cut.mp4").write_bytes(data[: len(data) // 3])
+    intrinsics = {"width": 240, "height": 200, "fx": 150.0, "fy": 150.0, "cx": 120, "cy": 100}
+    (root / "data/intrinsics.yaml").write_text(yaml.safe_dump(intrinsics | {"distortion": [0] * 5}))
     (root / "config/config.yaml").write_text(yaml.safe_dump(tiny_workflow_config()))
-    write_sheet(root / "config/videos.tsv", GOOD_ROWS)
-    return root
+    write_table(root / "config/videos.tsv", SHEET_COLUMNS, GOOD_ROWS)
+    write_table(root / "config/cameras.tsv", CAMERA_COLUMNS, GOOD_CAMERAS)
+    write_case(root, "bad_videos", {}, GOOD_ROWS + BAD_VIDEO_ROWS)
+    write_case(root, "noise", {}, GOOD_ROWS + [["noise", "p2", "cam1", "data/noise.mp4"]])
+    write_case(root, "v3", {}, GOOD_ROWS + [["v3", "p2", "cam1", "data/v1.mp4"]])
+    write_case(root, "changed", {"undistort": {"mask_erosion_px": 5}})
+    for name, (change, _) in CONFIG_CASES.items():
+        write_case(root, f"config_{name}", change)
+    for name, (videos, extra, cameras, _) in SHEET_CASES.items():
+        write_case(root, f"sheet_{name}", {}, videos, cameras, extra)
 
 
-def dry_run_with(workdir: Path, name: str, config: dict) -> subprocess.CompletedProcess:
-    path = workdir / "config" / f"{name}.yaml"
-    path.write_text(yaml.safe_dump(config))
-    return snakemake(workdir, "-n", "results/videos/v1/undistorted", "--configfile", str(path))
+def workflow_runs() -> list[Run]:
+    """The batch, in order: build v1, the failing runs, then the dry runs."""
+    bad_targets = [f"results/videos/{v}/undistorted" for v in ["v2", *BAD_VIDEOS]]
+    v1_undistorted = "results/videos/v1/undistorted"
+    runs = [
+        Run("build_v1", (v1_undistorted,), V1),
+        Run("bad_videos", with_config("bad_videos", "--keep-going", *bad_targets), V1),
+        Run("failing_sfm", with_config("noise", "results/videos/noise/sfm_quality.tsv"), V1),
+        Run("disk_full", with_config("v3", "results/videos/v3/undistorted"), V1, 60_000),
+        Run("after_disk_full", with_config("v3", "-n", "results/videos/v3/undistorted"), V1),
+        Run("params_unchanged", ("--list-changes", "params", v1_undistorted)),
+        Run("params_changed", with_config("changed", "--list-changes", "params", v1_undistorted)),
+        Run("warning", ("-n", v1_undistorted)),
+    ]
+    for name in [f"config_{case}" for case in CONFIG_CASES] + [f"sheet_{c}" for c in SHEET_CASES]:
+        runs.append(Run(name, with_config(name, "-n", v1_undistorted), ("results", "pwned")))
+    return runs
 
 
-def failed_with(result: subprocess.CompletedProcess, *patterns: str) -> None:
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> tuple[Path, dict[str, RunResult]]:
+    """The shared working directory and the results of :func:`workflow_runs` on it."""
+    workdir = tmp_path_factory.mktemp("faults")
+    make_workdir(workdir)
+    results = snakemake_runs(workdir, workflow_runs())
+    built = results["build_v1"]
+    assert built.returncode == 0, built.stderr[-3000:]
+    # the watch sees what a run writes (else "changed == []" below could not fail)
+    assert "results/videos/v1/undistorted/camera.json" in built.changed
+    return workdir, results
+
+
+def failed_with(result: RunResult, *patterns: str) -> None:
     assert result.returncode != 0
     text = result.stdout + result.stderr
     for pattern in patterns:
@@ -417,180 +617,87 @@ def failed_with(result: subprocess.CompletedProcess, *patterns: str) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    ("change", "patterns"),
-    [
-        (
-            {"folds": {"test": ["p1"], "validation": ["p1"]}},
-            [r"patients \['p1'\] are both test patients and validation subjects"],
-        ),
-        ({"training": {"frame_interval": [30, 5]}}, [r"frame_interval is \[30, 5\]"]),
-        ({"training": {"lr_min": 0.01, "lr_max": 0.001}}, [r"lr_min \(0\.01\) exceeds lr_max"]),
-        ({"training": {"device": "tpu9"}}, [r"training\.device is 'tpu9'"]),
-        ({"training": {"epochs": "ten"}}, [r"epochs", r"'ten' is not of type 'integer'"]),
-        ({"undistort": {"frame_stepp": 2}}, [r"frame_stepp"]),
-    ],
-)
-def test_config_error_stops_the_run_at_start(workdir, change, patterns):
-    config = tiny_workflow_config()
-    for section, values in change.items():
-        config[section] = values if section == "folds" else config[section] | values
-    before = snapshot(workdir / "results")
-    failed_with(dry_run_with(workdir, "bad", config), *patterns)
-    assert snapshot(workdir / "results") == before
-
-
-SHEET_CASES = {
-    "missing_video": (
-        [["v1", "p1", "cam1", "data/calib.mp4", "data/nothere.mp4"], GOOD_ROWS[1]],
-        [],
-        [r"video v1: video_file file data/nothere\.mp4 does not exist"],
-    ),
-    "duplicate_id": ([GOOD_ROWS[0], GOOD_ROWS[0], GOOD_ROWS[1]], [], [r"repeated: \['v1'\]"]),
-    "path_in_id": (
-        [["../../x", "p1", "cam1", "data/calib.mp4", "data/v1.mp4"], GOOD_ROWS[1]],
-        [],
-        [r"is invalid", r"does not match"],
-    ),
-    "shell_in_file": (
-        [["v1", "p1", "cam1", "data/calib.mp4", "data/v1.mp4; touch pwned"], GOOD_ROWS[1]],
-        [],
-        [r"data/v1\.mp4; touch pwned does not exist"],
-    ),
-    "two_calibrations": (
-        [GOOD_ROWS[0], ["v2", "p2", "cam1", "data/blank.mp4", "data/v2.mp4"]],
-        [],
-        [r"cameras \['cam1'\] have several"],
-    ),
-    "ct_without_landmarks": (
-        [GOOD_ROWS[0] + ["data/v1.mp4", ""], GOOD_ROWS[1] + ["", ""]],
-        ["ct_surface", "landmarks"],
-        [r"video v1 names a ct_surface file but no landmarks"],
-    ),
-    "removed_landmarks": (
-        [GOOD_ROWS[0] + ["data/v1.mp4", "data/removed.csv"], GOOD_ROWS[1] + ["", ""]],
-        ["ct_surface", "landmarks"],
-        [r"video v1: landmarks file data/removed\.csv does not exist"],
-    ),
-    "unknown_test_patient": (
-        [["v1", "p9", "cam1", "data/calib.mp4", "data/v1.mp4"], GOOD_ROWS[1]],
-        [],
-        [r"folds\.test: patients \['p1'\] are not in the video sheet"],
-    ),
-}
+@pytest.mark.parametrize("case", sorted(CONFIG_CASES))
+def test_config_error_stops_the_run_at_start(runs, case):
+    workdir, results = runs
+    result = results[f"config_{case}"]
+    failed_with(result, *CONFIG_CASES[case][1])
+    assert result.changed == []
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(SHEET_CASES))
-def test_sheet_error_stops_the_run_at_start(workdir, case):
-    rows, extra, patterns = SHEET_CASES[case]
-    sheet = workdir / "config" / f"{case}.tsv"
-    write_sheet(sheet, rows, extra)
-    config = tiny_workflow_config() | {"videos": f"config/{case}.tsv"}
-    before = snapshot(workdir / "results")
-    failed_with(dry_run_with(workdir, case, config), str(sheet.name), *patterns)
-    assert not (workdir / "pwned").exists() and snapshot(workdir / "results") == before
+def test_sheet_error_stops_the_run_at_start(runs, case):
+    workdir, results = runs
+    _, _, cameras, patterns = SHEET_CASES[case]
+    sheet = f"config/sheet_{case}.cameras.tsv" if cameras else f"config/sheet_{case}.tsv"
+    result = results[f"sheet_{case}"]
+    failed_with(result, re.escape(sheet), *patterns)
+    assert result.changed == []  # nothing under results/, no pwned file
 
 
 @pytest.mark.slow
-def test_test_video_without_ct_is_said_loudly(workdir):
-    result = snakemake(workdir, "-n", "results/videos/v1/undistorted")
+def test_test_video_without_ct_is_said_loudly(runs):
+    workdir, results = runs
+    result = results["warning"]
     assert result.returncode == 0, result.stderr[-2000:]
     text = result.stdout + result.stderr
     assert "WARNING: test video v1 (fold_p1) has no ct_surface and landmarks" in text
 
 
-@pytest.fixture(scope="module")
-def built(workdir) -> Path:
-    """v1 undistorted (the outputs other videos' failures must not touch)."""
-    result = snakemake(workdir, "results/videos/v1/undistorted")
-    assert result.returncode == 0, result.stderr[-3000:]
-    return workdir
-
-
-def snapshot(folder: Path) -> dict[Path, int]:
-    return {p: p.stat().st_mtime_ns for p in sorted(folder.rglob("*"))}
-
-
-def bad_video_sheet(workdir: Path) -> None:
-    rows = GOOD_ROWS + [
-        ["empty", "p2", "cam1", "data/calib.mp4", "data/empty.mp4"],
-        ["fake", "p2", "cam1", "data/calib.mp4", "data/fake.mp4"],
-        ["cut", "p2", "cam1", "data/calib.mp4", "data/cut.mp4"],
-        ["noboard", "p2", "cam2", "data/blank.mp4", "data/v2.mp4"],
-    ]
-    write_sheet(workdir / "config/videos.tsv", rows)
-
-
 @pytest.mark.slow
-def test_bad_videos_fail_alone_with_keep_going(built):
-    bad_video_sheet(built)
-    before = snapshot(built / "results/videos/v1")
-    targets = [f"results/videos/{v}/undistorted" for v in ["v2", "empty", "fake", "cut", "noboard"]]
-    result = snakemake(built, "--keep-going", *targets)
+def test_bad_videos_fail_alone_with_keep_going(runs):
+    workdir, results = runs
+    result = results["bad_videos"]
     assert result.returncode != 0
-    assert len(list((built / "results/videos/v2/undistorted/images").glob("*.png"))) == 16
-    for video in ["empty", "fake", "cut", "noboard"]:
-        assert not (built / f"results/videos/{video}/undistorted").exists(), video
-    assert not (built / "results/cameras/cam2/calibration.json").exists()
-    logs = built / "logs"
+    assert len(list((workdir / "results/videos/v2/undistorted/images").glob("*.png"))) == 16
+    for video in BAD_VIDEOS:
+        assert not (workdir / f"results/videos/{video}/undistorted").exists(), video
+    assert not (workdir / "results/cameras/cam2/calibration.json").exists()
+    logs = workdir / "logs"
     assert "data/empty.mp4" in (logs / "undistort/empty.log").read_text()
     assert "data/fake.mp4 cannot be opened" in (logs / "undistort/fake.log").read_text()
     assert "data/cut.mp4" in (logs / "undistort/cut.log").read_text()
     calibration = (logs / "calibrate/cam2.log").read_text()
     assert "data/blank.mp4: the 9x6 checkerboard was found in 0 of 8 frames" in calibration
-    assert snapshot(built / "results/videos/v1") == before
+    assert result.changed == []  # v1's outputs untouched
 
 
 @pytest.mark.slow
-def test_failing_sfm_without_keep_going_stops_and_touches_nothing_else(built):
+def test_failing_sfm_without_keep_going_stops_and_touches_nothing_else(runs):
     """SfM of noise fails; without --keep-going the run stops, v1's outputs stay as they were."""
-    rows = GOOD_ROWS + [["noise", "p2", "cam1", "data/calib.mp4", "data/noise.mp4"]]
-    noise = np.random.default_rng(1).integers(0, 255, (8, 200, 240, 3), dtype=np.uint8)
-    write_video(built / "data/noise.mp4", noise, 10)
-    write_sheet(built / "config/videos.tsv", rows)
-    before = snapshot(built / "results/videos/v1")
-    result = snakemake(built, "results/videos/noise/sfm_quality.tsv")
+    workdir, results = runs
+    result = results["failing_sfm"]
     failed_with(result, r"rule sfm")
     assert (
         "results/videos/noise/undistorted: SfM registered"
-        in (built / "logs/sfm/noise.log").read_text()
+        in (workdir / "logs/sfm/noise.log").read_text()
     )
-    assert not (built / "results/videos/noise/sfm").exists()
-    assert not (built / "results/videos/noise/sfm_quality.tsv").exists()
-    assert (built / "results/videos/noise/undistorted/camera.json").is_file()
-    assert snapshot(built / "results/videos/v1") == before
+    assert not (workdir / "results/videos/noise/sfm").exists()
+    assert not (workdir / "results/videos/noise/sfm_quality.tsv").exists()
+    assert (workdir / "results/videos/noise/undistorted/camera.json").is_file()
+    assert result.changed == []
 
 
 @pytest.mark.slow
-def test_disk_full_fails_undistort_and_the_rerun_redoes_it(built):
-    write_sheet(
-        built / "config/videos.tsv",
-        GOOD_ROWS + [["v3", "p2", "cam1", "data/calib.mp4", "data/v1.mp4"]],
-    )
-    before = snapshot(built / "results/videos/v1")
-    result = snakemake(built, "results/videos/v3/undistorted", preexec_fn=limit_file_size(60_000))
+def test_disk_full_fails_undistort_and_the_rerun_redoes_it(runs):
+    workdir, results = runs
+    result = results["disk_full"]
     failed_with(result, r"rule undistort")
-    log = (built / "logs/undistort/v3.log").read_text()
+    log = (workdir / "logs/undistort/v3.log").read_text()
     assert re.search(r"writing the image .*/images/0000\d\d\.png failed \(disk full", log)
-    assert not (built / "results/videos/v3/undistorted").exists()
-    assert list((built / "results/videos/v3").glob(".undistorted*")) == []
-    dry = snakemake(built, "-n", "results/videos/v3/undistorted")
+    assert not (workdir / "results/videos/v3/undistorted").exists()
+    assert list((workdir / "results/videos/v3").glob(".undistorted*")) == []
+    dry = results["after_disk_full"]
     assert dry.returncode == 0 and "rule undistort:" in dry.stdout
-    assert snapshot(built / "results/videos/v1") == before
+    assert result.changed == [] and dry.changed == []
 
 
 @pytest.mark.slow
-def test_list_changes_params_lists_only_changed_outputs(built):
-    write_sheet(built / "config/videos.tsv", GOOD_ROWS)
-    unchanged = snakemake(built, "--list-changes", "params", "results/videos/v1/undistorted")
+def test_list_changes_params_lists_only_changed_outputs(runs):
+    workdir, results = runs
+    unchanged, changed = results["params_unchanged"], results["params_changed"]
     assert unchanged.returncode == 0, unchanged.stderr[-2000:]
     assert "results/" not in unchanged.stdout
-    config = tiny_workflow_config()
-    config["undistort"]["mask_erosion_px"] = 5
-    path = built / "config/changed.yaml"
-    path.write_text(yaml.safe_dump(config))
-    changed = snakemake(built, "--configfile", str(path), "--list-changes", "params",
-                        "results/videos/v1/undistorted")  # fmt: skip
     assert changed.returncode == 0, changed.stderr[-2000:]
     assert changed.stdout.split() == ["results/videos/v1/undistorted"]
