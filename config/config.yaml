@@ -45,6 +45,7 @@ sfm:
   quadratic_overlap: true
   min_num_matches: 15
   seed: 0
+  deterministic: true
   attempts: 3
   min_registered_fraction: 0.95
   max_reprojection_error_px: 1.0

@@ -1,4 +1,5 @@
-# COLMAP structure from motion of each undistorted video, through pycolmap.
+# COLMAP structure from motion of each undistorted video, through pycolmap. One thread in the
+# deterministic mode (sfm.deterministic, the default): COLMAP varies from run to run on more.
 
 
 rule sfm:
@@ -13,7 +14,7 @@ rule sfm:
         "benchmarks/sfm/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
-    threads: 2
+    threads: 1 if config["sfm"]["deterministic"] else 2
     resources:
         mem_mb=4000,
         runtime=60,

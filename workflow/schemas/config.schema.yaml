@@ -203,6 +203,10 @@ properties:
         minimum: 0
         default: 0
         description: Mapper random seed of the first attempt; attempt i uses seed + i.
+      deterministic:
+        type: boolean
+        default: true
+        description: Run feature extraction, matching and mapping on one thread so that the same video always gives the same model (with more threads COLMAP's results vary from run to run); false uses the rule's threads (see bench/sfm_determinism.py for the price).
       attempts:
         type: integer
         minimum: 1

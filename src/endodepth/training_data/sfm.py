@@ -10,6 +10,13 @@ Monocular forward motion occasionally drifts in scale. A drifted model shows as 
 reprojection error, shorter tracks or fewer registered frames, so each model is checked against
 GT-free limits (:func:`quality_problems`) and mapping is retried with another seed, a bounded
 number of times; the best attempt is kept.
+
+Reproducibility (``deterministic``, the default): COLMAP gives the same model for the same frames
+only on one thread. With more, feature extraction numbers the images in the order the threads
+finish them, matching and two-view verification draw RANSAC samples from per-thread generators
+that see the pairs in a varying order, and mapping varies too (measured with
+``bench/sfm_determinism.py``). The deterministic mode runs all three on one thread and seeds the
+verification RANSAC with ``seed``.
 """
 
 from __future__ import annotations
@@ -70,6 +77,7 @@ class SfmOptions(StageOptions):
     min_num_matches: int = 15
     mask_margin_px: int = 5
     seed: int = 0
+    deterministic: bool = True
     attempts: int = 3
     min_registered_fraction: float = 0.95
     max_reprojection_error_px: float = 1.0
@@ -163,8 +171,14 @@ def _extract_and_match(
     pairing = pycolmap.SequentialPairingOptions()
     pairing.overlap = options.overlap
     pairing.quadratic_overlap = options.quadratic_overlap
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.ransac.random_seed = options.seed
     pycolmap.match_sequential(
-        database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
+        database,
+        matching_options=matching,
+        pairing_options=pairing,
+        verification_options=verification,
+        device=pycolmap.Device.cpu,
     )
 
 
@@ -269,9 +283,12 @@ def reconstruct(
     The largest model of the best attempt is written to ``output_folder`` (COLMAP binary
     format; written to a temporary sibling, then renamed). Returns the quality table, one row
     per attempt (``seed``, the figures of :func:`model_quality`, ``problems``, ``chosen``).
-    Raises :class:`SfmError` naming
-    ``source`` when the best attempt registers fewer than ``fail_registered_fraction`` frames.
+    ``threads`` is used by extraction, matching and mapping unless ``options.deterministic``
+    asks for one thread. Raises :class:`SfmError` naming ``source`` when the best attempt
+    registers fewer than ``fail_registered_fraction`` frames.
     """
+    if options.deterministic:
+        threads = 1
     output_folder = Path(output_folder)
     if output_folder.exists():
         raise FileExistsError(f"{output_folder} exists already; remove it to reconstruct again")

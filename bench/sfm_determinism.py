@@ -1,0 +1,87 @@
+"""Reproducibility and price of SfM's deterministic mode (``sfm.deterministic``, docs/training-data.md).
+
+Reconstructs the same undistorted video ``--repeats`` times in each mode, deterministic (one
+thread) and multi-threaded (``--threads``), and prints one row per run: the mode, wall seconds,
+registered frames, points, and a fingerprint (SHA-1 of the point coordinates and the camera
+poses, as :func:`endodepth.training_data.sfm.read_model` reads them). Identical fingerprints
+within a mode mean identical models. Run from the workflow's working directory after
+``undistort``::
+
+    python bench/sfm_determinism.py results/videos/patient1/undistorted --frames 40 --repeats 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pandas as pd
+
+from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct
+from endodepth.training_data.undistortion import read_undistorted
+
+
+def fingerprint(model_folder: Path) -> str:
+    """SHA-1 (first 12 hex digits) of a model's point coordinates and camera poses."""
+    model = read_model(model_folder)
+    digest = hashlib.sha1(model.points[["x", "y", "z"]].to_numpy().tobytes())
+    digest.update(model.cam_from_world.tobytes())
+    return digest.hexdigest()[:12]
+
+
+def run(folder: Path, frames: int, options: SfmOptions, threads: int) -> dict:
+    """One reconstruction of the first ``frames`` frames of ``folder``: time, size, fingerprint."""
+    undistorted = read_undistorted(folder)
+    with tempfile.TemporaryDirectory(prefix="sfm-determinism-") as work:
+        start = time.perf_counter()
+        quality = reconstruct(
+            undistorted.images,
+            undistorted.image_names()[:frames],
+            undistorted.mask_path,
+            undistorted.camera().K,
+            Path(work) / "sfm",
+            options,
+            threads=threads,
+        )
+        seconds = time.perf_counter() - start
+        chosen = quality[quality["chosen"]].iloc[0]
+        return {
+            "wall_s": round(seconds, 1),
+            "attempts": len(quality),
+            "registered": int(chosen["registered"]),
+            "points": int(chosen["points"]),
+            "fingerprint": fingerprint(Path(work) / "sfm"),
+        }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", type=Path, help="an undistorted video folder")
+    parser.add_argument("--frames", type=int, default=40, help="first frames to reconstruct")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per mode")
+    parser.add_argument("--threads", type=int, default=2, help="threads of the multi-threaded mode")
+    args = parser.parse_args()
+    rows = []
+    for deterministic in (True, False):
+        options = replace(SfmOptions(), deterministic=deterministic)
+        for repeat in range(args.repeats):
+            row = run(args.folder, args.frames, options, args.threads)
+            mode = "deterministic (1 thread)" if deterministic else f"{args.threads} threads"
+            rows.append({"mode": mode, "run": repeat, **row})
+            print(rows[-1], flush=True)
+    table = pd.DataFrame(rows)
+    print(table.to_string(index=False))
+    summary = table.groupby("mode", sort=False).agg(
+        wall_s_mean=("wall_s", "mean"),
+        distinct_models=("fingerprint", "nunique"),
+        points=("points", lambda p: sorted(set(p))),
+    )
+    print(summary.to_string())
+
+
+if __name__ == "__main__":
+    main()
