@@ -1,10 +1,12 @@
 # make run   sets up .venv and runs the main job on the embedded synthetic dataset
 # make test  sets up .venv, checks formatting and lint, and runs the tests
+# make test-cluster  sets up a single-node Slurm here (root, Debian: envs/slurm-local.sh) and
+#                    runs the workflow through profiles/slurm (tests/test_workflow_cluster.py)
 BIN := .venv/bin
 TARGET ?= results/fold_patient4/eval.csv
 CORES ?= 2
 
-.PHONY: setup run test lint
+.PHONY: setup run test lint test-cluster
 
 setup: .venv/.installed
 
@@ -23,3 +25,7 @@ lint: setup
 
 test: lint
 	$(BIN)/pytest
+
+test-cluster: setup
+	bash envs/slurm-local.sh
+	$(BIN)/pytest -m cluster -s tests/test_workflow_cluster.py

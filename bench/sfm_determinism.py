@@ -1,9 +1,10 @@
 """Reproducibility and price of SfM's deterministic mode (``sfm.deterministic``, docs/training-data.md).
 
 Reconstructs the same undistorted video ``--repeats`` times in each mode, deterministic (one
-thread) and multi-threaded (``--threads``), and prints one row per run: the mode, wall seconds,
-registered frames, points, and a fingerprint (SHA-1 of the point coordinates and the camera
-poses, as :func:`endodepth.training_data.sfm.read_model` reads them). Identical fingerprints
+thread) and multi-threaded (``--threads``), the two modes taking turns (so that a change of the
+machine's load falls on both), and prints one row per run: the mode, wall and CPU seconds (all
+threads), registered frames, points, and a fingerprint (SHA-1 of the point coordinates and the
+camera poses, as :func:`endodepth.training_data.sfm.read_model` reads them). Identical fingerprints
 within a mode mean identical models. Run from the workflow's working directory after
 ``undistort``::
 
@@ -37,7 +38,7 @@ def run(folder: Path, frames: int, options: SfmOptions, threads: int) -> dict:
     """One reconstruction of the first ``frames`` frames of ``folder``: time, size, fingerprint."""
     undistorted = read_undistorted(folder)
     with tempfile.TemporaryDirectory(prefix="sfm-determinism-") as work:
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         quality = reconstruct(
             undistorted.images,
             undistorted.image_names()[:frames],
@@ -47,10 +48,11 @@ def run(folder: Path, frames: int, options: SfmOptions, threads: int) -> dict:
             options,
             threads=threads,
         )
-        seconds = time.perf_counter() - start
+        seconds, cpu_seconds = time.perf_counter() - start, time.process_time() - cpu_start
         chosen = quality[quality["chosen"]].iloc[0]
         return {
             "wall_s": round(seconds, 1),
+            "cpu_s": round(cpu_seconds, 1),
             "attempts": len(quality),
             "registered": int(chosen["registered"]),
             "points": int(chosen["points"]),
@@ -66,9 +68,9 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2, help="threads of the multi-threaded mode")
     args = parser.parse_args()
     rows = []
-    for deterministic in (True, False):
-        options = replace(SfmOptions(), deterministic=deterministic)
-        for repeat in range(args.repeats):
+    for repeat in range(args.repeats):
+        for deterministic in (True, False):
+            options = replace(SfmOptions(), deterministic=deterministic)
             row = run(args.folder, args.frames, options, args.threads)
             mode = "deterministic (1 thread)" if deterministic else f"{args.threads} threads"
             rows.append({"mode": mode, "run": repeat, **row})
@@ -77,6 +79,7 @@ def main() -> None:
     print(table.to_string(index=False))
     summary = table.groupby("mode", sort=False).agg(
         wall_s_mean=("wall_s", "mean"),
+        cpu_s_mean=("cpu_s", "mean"),
         distinct_models=("fingerprint", "nunique"),
         points=("points", lambda p: sorted(set(p))),
     )
