@@ -67,11 +67,13 @@ rm -f "$new_conf"
 
 running() { pgrep -x "$1" >/dev/null; }
 
+# Stops the daemon of a pid file and waits until it has exited (it removes the file earlier).
 stop() {
-    local pid_file=$1
-    if [ -s "$pid_file" ] && kill -0 "$(cat "$pid_file")" 2>/dev/null; then
-        kill "$(cat "$pid_file")"
-        for _ in $(seq 50); do kill -0 "$(cat "$pid_file")" 2>/dev/null || break; sleep 0.2; done
+    local pid
+    pid=$(cat "$1" 2>/dev/null || true)
+    if [ -n "$pid" ] && kill -0 "$pid" 2>/dev/null; then
+        kill "$pid"
+        for _ in $(seq 100); do kill -0 "$pid" 2>/dev/null || break; sleep 0.2; done
     fi
 }
 

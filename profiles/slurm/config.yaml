@@ -1,7 +1,7 @@
 # Cluster runs with snakemake-executor-plugin-slurm (installed by `make setup`):
 #   snakemake --profile profiles/slurm results/fold_patient4/eval.csv
 # Partition and account are the site's and come from the user, on the command line:
-#   snakemake --profile profiles/slurm --default-resources slurm_partition=P slurm_account=A ...
+#   snakemake TARGETS --profile profiles/slurm --default-resources slurm_partition=P slurm_account=A
 # Without them the plugin takes the cluster's default partition (`sinfo`) and guesses the
 # account (README, "Cluster"). Every rule declares its own threads, mem_mb and runtime; `train`
 # declares `gpu=1` unless training.device is cpu, which the plugin submits as `--gpus=1` (its
