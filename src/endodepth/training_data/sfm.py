@@ -13,10 +13,11 @@ number of times; the best attempt is kept.
 
 Reproducibility (``deterministic``, the default): COLMAP gives the same model for the same frames
 only on one thread. With more, feature extraction numbers the images in the order the threads
-finish them, matching and two-view verification draw RANSAC samples from per-thread generators
-that see the pairs in a varying order, and mapping varies too (measured with
-``bench/sfm_determinism.py``). The deterministic mode runs all three on one thread and seeds the
-verification RANSAC with ``seed``.
+finish them, matching and two-view verification vary with the order in which the threads meet
+the pairs (verification draws its RANSAC samples from per-thread generators), and mapping varies
+even on an identical database (docs/training-data.md; ``bench/sfm_determinism.py`` compares the
+modes). The deterministic mode runs all three on one thread and seeds the verification RANSAC
+with ``seed``.
 """
 
 from __future__ import annotations
