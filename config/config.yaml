@@ -37,6 +37,8 @@ undistort:
   mask_erosion_px: 3
 
 sfm:
+  max_image_size: 3200
+  clahe_clip_limit: 0.0
   peak_threshold: 0.004
   max_num_features: 4096
   first_octave: -1
@@ -51,6 +53,7 @@ sfm:
   min_mean_track_length: 4.0
   max_step_ratio: 10.0
   fail_registered_fraction: 0.5
+  on_quality_failure: warn
 
 filter_points:
   methods: [statistical, triangulation_angle]

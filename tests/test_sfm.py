@@ -1,8 +1,10 @@
 """COLMAP SfM through pycolmap on a rendered video: fixed camera, pose convention, trajectory."""
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from PIL import Image
 from test_undistortion import LENS
 from training_data_scene import CAMERA, render_terrain
 
@@ -12,10 +14,14 @@ from endodepth.training_data.sfm import (
     SfmError,
     SfmOptions,
     colmap_camera_params,
+    feature_scale,
+    normalise_contrast,
+    preference,
     quality_problems,
     read_model,
     reconstruct,
 )
+from endodepth.training_data.sfm_figure import sfm_figure
 from endodepth.training_data.undistortion import read_undistorted, write_undistorted
 
 FRAMES = 24
@@ -101,12 +107,14 @@ def test_quality_checks_name_each_problem(reconstruction):
         "registered_fraction": 1.0,
         "points": 5000,
         "mean_track_length": 9.0,
-        "mean_reprojection_error_px": 0.5,
+        "mean_reprojection_error_px": 1.5,
+        "feature_scale": 2.0,
+        "mean_reprojection_error_feature_px": 0.75,
         "max_step_ratio": 1.5,
     }
     assert quality_problems(good, SfmOptions()) == []
     bad = good | {"registered": 90, "registered_fraction": 0.9, "max_step_ratio": 80.0}
-    bad |= {"mean_reprojection_error_px": 1.6, "mean_track_length": 3.0}
+    bad |= {"mean_reprojection_error_feature_px": 1.6, "mean_track_length": 3.0}
     problems = quality_problems(bad, SfmOptions())
     assert len(problems) == 4
     assert problems[0].startswith("registered 90/100 frames")
@@ -129,3 +137,63 @@ def test_unmatchable_video_fails_with_the_cause(tmp_path):
             source="noise.mp4",
         )
     assert not (tmp_path / "sfm").exists()
+
+
+def test_models_are_chosen_by_the_checks_before_their_size():
+    """A larger model failing a check loses to a smaller one passing them all (issue 10: the
+    discarded smaller model matched the reference path four times better)."""
+    large = {"problems": "mean track length 3.1 (< 4.0)", "registered": 210}
+    large |= {"mean_track_length": 3.1, "mean_reprojection_error_px": 0.6}
+    small = {"problems": "", "registered": 160, "mean_track_length": 6.0}
+    small |= {"mean_reprojection_error_px": 0.7}
+    assert max([large, small], key=preference) is small
+    longer = small | {"mean_track_length": 8.0}
+    assert max([small, longer], key=preference) is longer
+
+
+def test_feature_scale_is_frame_pixels_per_feature_pixel():
+    assert feature_scale(1920, 1080, 960) == 2.0
+    assert feature_scale(320, 288, 960) == 1.0
+
+
+def test_contrast_normalisation_raises_lightness_contrast_and_keeps_names(tmp_path):
+    rng = np.random.default_rng(1)
+    flat = (120 + 8 * rng.random((64, 80, 1))).repeat(3, axis=2).astype(np.uint8)
+    assert cv2.imwrite(str(tmp_path / "000003.png"), flat)
+    normalise_contrast(tmp_path, ["000003.png"], 2.0, tmp_path / "clahe")
+    out = cv2.imread(str(tmp_path / "clahe" / "000003.png"))
+    assert out.shape == flat.shape
+    assert out[..., 1].std() > 2 * flat[..., 1].std()
+
+
+def test_on_quality_failure_warns_or_stops_with_the_reason(reconstruction, tmp_path, caplog):
+    _, _, _, folder = reconstruction
+    strict = {"attempts": 1, "min_mean_track_length": 1000.0}
+    arguments = (folder.images, folder.image_names(), folder.mask_path, folder.camera().K)
+    with pytest.raises(SfmError, match=r"fails the quality checks: mean track length"):
+        reconstruct(*arguments, tmp_path / "stop", SfmOptions(**strict, on_quality_failure="stop"))
+    assert not (tmp_path / "stop").exists()
+    quality = reconstruct(*arguments, tmp_path / "warn", SfmOptions(**strict), source="v")
+    chosen = quality[quality["chosen"]].iloc[0]
+    assert chosen["problems"].startswith("mean track length")
+    assert "v: the best of 1 SfM models" in caplog.text
+    assert len(read_model(tmp_path / "warn").frame_index) == FRAMES
+    with pytest.raises(ValueError, match="on_quality_failure"):
+        SfmOptions(on_quality_failure="ignore")
+
+
+def test_quality_table_has_a_row_per_model_and_the_times(reconstruction):
+    _, quality, _, _ = reconstruction
+    assert (quality.groupby("attempt").size() == quality.groupby("attempt")["models"].first()).all()
+    assert quality["chosen"].sum() == 1
+    assert (quality["sfm_s"] >= quality["features_s"] + quality["mapping_s"] - 1e-9).all()
+
+
+def test_figure_is_a_png_with_the_frames(reconstruction, tmp_path):
+    model, quality, _, folder = reconstruction
+    sfm_figure(
+        model, folder.read_image, quality[quality["chosen"]].iloc[0], tmp_path / "f.png", "t"
+    )
+    image = Image.open(tmp_path / "f.png")
+    assert image.format == "PNG" and image.size[0] > 1000
+    assert np.asarray(image.convert("L")).std() > 10

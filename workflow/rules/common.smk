@@ -157,6 +157,7 @@ def report_inputs(wildcards):
             for camera in videos["camera"].unique()
         ],
         "sfm_quality": [f"results/videos/{v}/sfm_quality.tsv" for v in videos.index],
+        "sfm_figures": [f"results/videos/{v}/sfm_figure.png" for v in videos.index],
         "sparse_stats": [f"results/videos/{v}/sparse_stats.tsv" for v in videos.index],
     }
     for p in folds:

@@ -21,3 +21,24 @@ rule sfm:
         sfm=config["sfm"],
     script:
         "../scripts/sfm.py"
+
+
+rule sfm_figure:
+    input:
+        model="results/videos/{video}/sfm",
+        quality="results/videos/{video}/sfm_quality.tsv",
+        undistorted="results/videos/{video}/undistorted",
+    output:
+        "results/videos/{video}/sfm_figure.png",
+    log:
+        "logs/sfm_figure/{video}.log",
+    benchmark:
+        "benchmarks/sfm_figure/{video}.tsv"
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    script:
+        "../scripts/sfm_figure.py"

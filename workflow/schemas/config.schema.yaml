@@ -164,6 +164,16 @@ properties:
     additionalProperties: false
     description: COLMAP structure from motion through pycolmap (rule `sfm`).
     properties:
+      max_image_size:
+        type: integer
+        minimum: 100
+        default: 3200
+        description: Frames whose longer side exceeds this are downscaled for SIFT (COLMAP scales the keypoints back to the frame); the model keeps the frames' camera.
+      clahe_clip_limit:
+        type: number
+        minimum: 0
+        default: 0.0
+        description: CLAHE (OpenCV, 8 x 8 tiles) on the lightness channel of the frames before SIFT, with this clip limit; 0 turns it off.
       peak_threshold:
         type: number
         exclusiveMinimum: 0
@@ -234,7 +244,12 @@ properties:
         minimum: 0
         maximum: 1
         default: 0.5
-        description: The video's job fails when the best attempt registers fewer frames than this fraction.
+        description: The video's job fails when the chosen model registers fewer frames than this fraction.
+      on_quality_failure:
+        type: string
+        enum: [warn, stop]
+        default: warn
+        description: When even the chosen model fails the quality checks above, warn (log and the report's SfM table show its problems) and go on with it, or stop the video's job with the reason.
   filter_points:
     type: object
     additionalProperties: false

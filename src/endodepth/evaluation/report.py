@@ -165,7 +165,9 @@ def metrics_tables(folds: list[FoldFiles]) -> str:
 def training_data_tables(
     calibrations: list[Path], sfm_quality: list[Path], sparse_stats: list[Path]
 ) -> str:
-    """Markdown tables of the calibration, SfM quality (chosen attempt) and sparse data."""
+    """Markdown tables of the calibration, SfM quality (chosen model; its ``problems`` are the
+    warning of ``sfm.on_quality_failure: warn``, with a link to the video's SfM figure) and
+    sparse data."""
     calibration_rows = []
     for path in calibrations:
         data = json.loads(path.read_text())
@@ -175,11 +177,11 @@ def training_data_tables(
         )
     quality = []
     for path in sfm_quality:
-        table = pd.read_csv(path, sep="\t")
+        table = pd.read_csv(path, sep="\t", keep_default_na=False)
         chosen = table[table["chosen"].astype(bool)] if "chosen" in table else table.tail(1)
-        quality.append(
-            chosen.assign(video=path.parent.name).drop(columns="problems", errors="ignore")
-        )
+        video = path.parent.name
+        figure = f"[figure](../videos/{video}/sfm_figure.png)"
+        quality.append(chosen.assign(video=video, figure=figure))
     stats = [pd.read_csv(p, sep="\t").assign(video=p.parent.name) for p in sparse_stats]
     sections = [
         ("Calibration (results/cameras/*/calibration.json)", pd.DataFrame(calibration_rows)),

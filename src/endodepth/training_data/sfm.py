@@ -1,15 +1,19 @@
 """Structure from motion of an undistorted video with COLMAP through pycolmap (paper, "Data
 Preprocessing").
 
-SIFT features inside the field-of-view mask, sequential matching, incremental mapping with one
-PINHOLE camera fixed to the calibration (no refinement of focal length, principal point or extra
-parameters). COLMAP puts pixel centres at +0.5, the library at 0 (OpenCV): the conversion happens
+SIFT features inside the field-of-view mask (optionally on frames downscaled to
+``max_image_size`` and contrast-normalised by CLAHE on the lightness channel), sequential
+matching, incremental mapping with one PINHOLE camera fixed to the calibration (no refinement of
+focal length, principal point or extra parameters). COLMAP puts pixel centres at +0.5, the library at 0 (OpenCV): the conversion happens
 only here, in :func:`colmap_camera_params` and :func:`read_model`.
 
 Monocular forward motion occasionally drifts in scale. A drifted model shows as a higher mean
 reprojection error, shorter tracks or fewer registered frames, so each model is checked against
 GT-free limits (:func:`quality_problems`) and mapping is retried with another seed, a bounded
-number of times; the best attempt is kept.
+number of times. Every model of every attempt is a candidate; the best by the checks
+(:func:`preference`: passing first, then frames, track length, error) is kept, and when even that
+one fails the checks the job stops or goes on with the problems in the quality table
+(``on_quality_failure``).
 """
 
 from __future__ import annotations
@@ -38,9 +42,13 @@ __all__ = [
     "SfmError",
     "SfmModel",
     "SfmOptions",
+    "QUALITY_FAILURE_ACTIONS",
     "colmap_camera_params",
     "feature_mask",
+    "feature_scale",
     "model_quality",
+    "normalise_contrast",
+    "preference",
     "quality_problems",
     "read_model",
     "reconstruct",
@@ -50,6 +58,10 @@ log = logging.getLogger(__name__)
 
 COLMAP_PIXEL_OFFSET = 0.5
 """COLMAP pixel = OpenCV pixel + 0.5 (COLMAP's top-left pixel centre is at (0.5, 0.5))."""
+
+
+QUALITY_FAILURE_ACTIONS = ("warn", "stop")
+"""``on_quality_failure``: go on with the problems in the quality table, or stop the job."""
 
 
 class SfmError(RuntimeError):
@@ -62,6 +74,8 @@ class SfmOptions(StageOptions):
 
     section: ClassVar[str] = "sfm"
 
+    max_image_size: int = 3200
+    clahe_clip_limit: float = 0.0
     peak_threshold: float = 0.004
     max_num_features: int = 4096
     first_octave: int = -1
@@ -76,6 +90,14 @@ class SfmOptions(StageOptions):
     min_mean_track_length: float = 4.0
     max_step_ratio: float = 10.0
     fail_registered_fraction: float = 0.5
+    on_quality_failure: str = "warn"
+
+    def __post_init__(self) -> None:
+        if self.on_quality_failure not in QUALITY_FAILURE_ACTIONS:
+            raise ValueError(
+                f"sfm.on_quality_failure is {self.on_quality_failure!r}; use one of "
+                f"{list(QUALITY_FAILURE_ACTIONS)}"
+            )
 
 
 @dataclass(frozen=True)
@@ -131,6 +153,31 @@ def feature_mask(mask_path: Path, margin_px: int, output_path: Path) -> None:
     Image.fromarray(valid.astype(np.uint8) * 255).save(output_path)
 
 
+def normalise_contrast(
+    image_folder: Path, image_names: list[str], clip_limit: float, output_folder: Path
+) -> None:
+    """Write each frame with CLAHE applied to its lightness (CIE L*a*b* L) to ``output_folder``.
+
+    OpenCV CLAHE with ``clip_limit`` on 8 x 8 tiles; colour (a*, b*) is kept. Low-contrast
+    tissue gets SIFT features spread over the view instead of only at the few strong edges.
+    Frames keep their names (a JPEG name is written as JPEG of quality 100).
+    """
+    clahe = cv2.createCLAHE(clipLimit=clip_limit, tileGridSize=(8, 8))
+    output_folder.mkdir(parents=True, exist_ok=True)
+    for name in image_names:
+        image = cv2.imread(str(image_folder / name), cv2.IMREAD_COLOR)
+        if image is None:
+            raise SfmError(f"{image_folder / name}: cannot be read as an image")
+        lab = cv2.cvtColor(image, cv2.COLOR_BGR2LAB)
+        lab[..., 0] = clahe.apply(lab[..., 0])
+        if not cv2.imwrite(
+            str(output_folder / name),
+            cv2.cvtColor(lab, cv2.COLOR_LAB2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, 100],
+        ):
+            raise OSError(f"could not write {output_folder / name}")
+
+
 def _extract_and_match(
     database: Path,
     image_folder: Path,
@@ -146,6 +193,7 @@ def _extract_and_match(
     reader.camera_mask_path = str(mask_path)
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.num_threads = threads
+    extraction.max_image_size = options.max_image_size
     extraction.sift.peak_threshold = options.peak_threshold
     extraction.sift.max_num_features = options.max_num_features
     extraction.sift.first_octave = options.first_octave
@@ -198,19 +246,27 @@ def max_step_ratio(reconstruction: pycolmap.Reconstruction) -> float:
     return float(steps.max() / max(np.median(steps), 1e-12))
 
 
-def model_quality(reconstruction: pycolmap.Reconstruction, frames: int) -> dict:
-    """GT-free quality figures of a model of a video with ``frames`` frames."""
+def feature_scale(width: int, height: int, max_image_size: int) -> float:
+    """Frame pixels per pixel of the image SIFT ran on (1 unless downscaled to
+    ``max_image_size``)."""
+    return max(1.0, max(width, height) / max_image_size)
+
+
+def model_quality(reconstruction: pycolmap.Reconstruction, frames: int, scale: float = 1.0) -> dict:
+    """GT-free quality figures of a model of a video with ``frames`` frames; ``scale`` is
+    :func:`feature_scale`, the mean reprojection error is also given in feature pixels."""
     registered = reconstruction.num_reg_images()
     points = reconstruction.num_points3D()
+    error = reconstruction.compute_mean_reprojection_error() if points else float("inf")
     return {
         "frames": frames,
         "registered": registered,
         "registered_fraction": registered / max(frames, 1),
         "points": points,
         "mean_track_length": reconstruction.compute_mean_track_length() if points else 0.0,
-        "mean_reprojection_error_px": (
-            reconstruction.compute_mean_reprojection_error() if points else float("inf")
-        ),
+        "mean_reprojection_error_px": error,
+        "feature_scale": scale,
+        "mean_reprojection_error_feature_px": error / scale,
         "max_step_ratio": max_step_ratio(reconstruction),
     }
 
@@ -223,10 +279,10 @@ def quality_problems(quality: dict, options: SfmOptions) -> list[str]:
             f"registered {quality['registered']}/{quality['frames']} frames "
             f"(< {options.min_registered_fraction:.0%})"
         )
-    if quality["mean_reprojection_error_px"] > options.max_reprojection_error_px:
+    if quality["mean_reprojection_error_feature_px"] > options.max_reprojection_error_px:
         problems.append(
-            f"mean reprojection error {quality['mean_reprojection_error_px']:.2f} px "
-            f"(> {options.max_reprojection_error_px})"
+            f"mean reprojection error {quality['mean_reprojection_error_feature_px']:.2f} px "
+            f"of the feature image (> {options.max_reprojection_error_px})"
         )
     if quality["mean_track_length"] < options.min_mean_track_length:
         problems.append(
@@ -241,9 +297,9 @@ def quality_problems(quality: dict, options: SfmOptions) -> list[str]:
     return problems
 
 
-def _score(quality: dict) -> tuple:
-    """Order of preference of attempts: passing the checks, more frames, then longer tracks,
-    then lower error."""
+def preference(quality: dict) -> tuple:
+    """Order of preference of candidate models: passing the checks, more frames, then longer
+    tracks, then lower error."""
     return (
         quality["problems"] == "",
         quality["registered"],
@@ -264,74 +320,118 @@ def reconstruct(
 ) -> pd.DataFrame:
     """Reconstruct the undistorted frames ``image_names`` of ``image_folder`` into a COLMAP model.
 
-    ``K: (3, 3)`` is the fixed pinhole camera (OpenCV pixels), ``mask_path`` the field-of-view
-    mask (255 = valid), eroded by ``mask_margin_px`` for the features (:func:`feature_mask`).
-    The largest model of the best attempt is written to ``output_folder`` (COLMAP binary
-    format; written to a temporary sibling, then renamed). Returns the quality table, one row
-    per attempt (``seed``, the figures of :func:`model_quality`, ``problems``, ``chosen``).
-    Raises :class:`SfmError` naming
-    ``source`` when the best attempt registers fewer than ``fail_registered_fraction`` frames.
+    ``K: (3, 3)`` is the fixed pinhole camera (OpenCV pixels) of the frames as they are,
+    ``mask_path`` the field-of-view mask (255 = valid), eroded by ``mask_margin_px`` for the
+    features (:func:`feature_mask`). Features are found on frames downscaled to
+    ``max_image_size`` (COLMAP scales the keypoints back) after CLAHE when ``clahe_clip_limit``
+    > 0. Every model of every attempt is a candidate; the best by :func:`preference` is written to
+    ``output_folder`` (COLMAP binary format; written to a temporary sibling, then renamed).
+
+    Returns the quality table, one row per model of each attempt (``attempt, seed, model,
+    models``, the figures of :func:`model_quality`, ``problems``, the wall seconds
+    ``features_s`` (features and matches), ``mapping_s`` (this attempt), ``sfm_s`` (all),
+    ``chosen``; an attempt without a model has one row with ``model`` -1). Raises
+    :class:`SfmError` naming ``source`` when the chosen model registers fewer than
+    ``fail_registered_fraction`` of the frames, or fails the checks with
+    ``on_quality_failure: stop``; with ``warn`` its problems are logged as a warning and stay
+    in its row.
     """
     output_folder = Path(output_folder)
     if output_folder.exists():
         raise FileExistsError(f"{output_folder} exists already; remove it to reconstruct again")
     output_folder.parent.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
-    best, best_attempt = None, -1
+    best, best_row = None, -1
     with tempfile.TemporaryDirectory(prefix="sfm-", dir=output_folder.parent) as work:
         database = Path(work) / "database.db"
         start = time.perf_counter()
         mask = Path(work) / "feature_mask.png"
         feature_mask(Path(mask_path), options.mask_margin_px, mask)
-        _extract_and_match(database, Path(image_folder), image_names, mask, K, options, threads)
-        log.info("%s: features and matches in %.1f s", source, time.perf_counter() - start)
+        feature_folder = Path(image_folder)
+        if options.clahe_clip_limit > 0:
+            feature_folder = Path(work) / "clahe"
+            normalise_contrast(
+                Path(image_folder), image_names, options.clahe_clip_limit, feature_folder
+            )
+        _extract_and_match(database, feature_folder, image_names, mask, K, options, threads)
+        features_s = time.perf_counter() - start
+        log.info("%s: features and matches in %.1f s", source, features_s)
         for attempt in range(options.attempts):
             seed = options.seed + attempt
             start = time.perf_counter()
             models = pycolmap.incremental_mapping(
                 database,
-                image_folder,
+                feature_folder,
                 Path(work) / f"attempt{attempt}",
                 options=_mapping_options(options, seed, threads),
             )
-            largest = max(models.values(), key=lambda m: m.num_reg_images(), default=None)
-            quality = model_quality(largest or pycolmap.Reconstruction(), len(image_names))
-            problems = quality_problems(quality, options)
-            log.info(
-                "%s: attempt %d (seed %d) in %.1f s: %d models, %s; %s",
-                source,
-                attempt,
-                seed,
-                time.perf_counter() - start,
-                len(models),
-                ", ".join(f"{k} {v:.3g}" for k, v in quality.items()),
-                "; ".join(problems) or "accepted",
+            mapping_s = time.perf_counter() - start
+            candidates = sorted(models.items()) or [(-1, pycolmap.Reconstruction())]
+            scale = feature_scale(
+                *Image.open(feature_folder / image_names[0]).size, options.max_image_size
             )
-            rows.append(
-                {"attempt": attempt, "seed": seed, **quality, "problems": "; ".join(problems)}
-            )
-            if largest is not None and (
-                best is None or _score(rows[-1]) > _score(rows[best_attempt])
-            ):
-                best, best_attempt = largest, attempt
-            if not problems:
+            passed = False
+            for index, model in candidates:
+                quality = model_quality(model, len(image_names), scale)
+                problems = "; ".join(quality_problems(quality, options))
+                rows.append(
+                    {"attempt": attempt, "seed": seed, "model": index, "models": len(models)}
+                    | quality
+                    | {"problems": problems, "features_s": features_s, "mapping_s": mapping_s}
+                )
+                log.info(
+                    "%s: attempt %d (seed %d) in %.1f s, model %d of %d: %s; %s",
+                    source,
+                    attempt,
+                    seed,
+                    mapping_s,
+                    index,
+                    len(models),
+                    ", ".join(f"{k} {v:.3g}" for k, v in quality.items()),
+                    problems or "accepted",
+                )
+                if index >= 0 and (
+                    best is None or preference(rows[-1]) > preference(rows[best_row])
+                ):
+                    best, best_row = model, len(rows) - 1
+                passed |= index >= 0 and not problems
+            if passed:
                 break
     table = pd.DataFrame(rows)
-    table["chosen"] = table["attempt"] == best_attempt
-    if best is None or rows[best_attempt]["registered_fraction"] < options.fail_registered_fraction:
-        registered = 0 if best is None else rows[best_attempt]["registered"]
-        raise SfmError(
-            f"{source}: SfM registered {registered} of {len(image_names)} frames in "
-            f"{options.attempts} attempts, at least {options.fail_registered_fraction:.0%} are "
-            "needed; the video may lack texture or overlap between frames (try a smaller "
-            "sfm.peak_threshold, a larger sfm.overlap, or a denser frame step)"
-        )
+    table["sfm_s"] = features_s + table.groupby("attempt")["mapping_s"].first().sum()
+    table["chosen"] = np.arange(len(table)) == best_row
+    _check_chosen(table, best is not None, options, source)
     partial = output_folder.with_name(output_folder.name + ".tmp")
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir()
     best.write(partial)
     partial.rename(output_folder)
     return table
+
+
+def _check_chosen(table: pd.DataFrame, found: bool, options: SfmOptions, source: str) -> None:
+    """Stop (:class:`SfmError`) or warn about the chosen model's problems."""
+    frames = int(table["frames"].iloc[0])
+    chosen = table[table["chosen"]].iloc[0] if found else None
+    if chosen is None or chosen["registered_fraction"] < options.fail_registered_fraction:
+        registered = 0 if chosen is None else int(chosen["registered"])
+        raise SfmError(
+            f"{source}: SfM registered {registered} of {frames} frames in "
+            f"{options.attempts} attempts, at least {options.fail_registered_fraction:.0%} are "
+            "needed; the video may lack texture or overlap between frames (try "
+            "sfm.clahe_clip_limit 2, a smaller sfm.peak_threshold, a larger sfm.overlap, or a "
+            "denser frame step)"
+        )
+    if chosen["problems"]:
+        message = (
+            f"{source}: the best of {len(table)} SfM models (attempt {chosen['attempt']}, model "
+            f"{chosen['model']}) fails the quality checks: {chosen['problems']}"
+        )
+        if options.on_quality_failure == "stop":
+            raise SfmError(
+                f"{message}; set sfm.on_quality_failure to warn to go on with this model"
+            )
+        log.warning("%s; going on with it (sfm.on_quality_failure: warn)", message)
 
 
 def read_model(folder: str | Path) -> SfmModel:

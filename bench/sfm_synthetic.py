@@ -1,0 +1,84 @@
+"""SfM settings on the embedded synthetic videos against their true camera paths.
+
+Runs :func:`endodepth.training_data.sfm.reconstruct` on the undistorted frames of finished
+videos (``<results>/videos/<video>/undistorted``) and prints one JSON row per video:
+registered fraction, models, camera path error after a similarity fit against the truth
+(``<results>/synthetic/<video>/truth``; % of the true path length), points, wall time. Used to
+check that a setting chosen for real tissue keeps every synthetic video 100 % registered with
+a path error <= 1 %; choose settings on the development videos, not on patient4 (the reported
+test fold).
+
+    python bench/sfm_synthetic.py --results /work/baseline/results \
+        --videos patient1 patient2 patient3 patient5 cadaver1 [--set key=value ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from endodepth.evaluation.sfm_reference import path_error_percent
+from endodepth.geometry import invert
+from endodepth.synthetic.truth import read_truth
+from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct
+from endodepth.training_data.undistortion import read_undistorted
+
+
+def measure_video(results: Path, video: str, options: SfmOptions, threads: int) -> dict:
+    folder = read_undistorted(results / "videos" / video / "undistorted")
+    truth = read_truth(results / "synthetic" / video / "truth")
+    with tempfile.TemporaryDirectory(prefix="sfm-synthetic-") as work:
+        start = time.perf_counter()
+        quality = reconstruct(
+            folder.images,
+            folder.image_names(),
+            folder.mask_path,
+            folder.camera().K,
+            Path(work) / "sfm",
+            options,
+            threads=threads,
+            source=video,
+        )
+        seconds = time.perf_counter() - start
+        model = read_model(Path(work) / "sfm")
+    chosen = quality[quality["chosen"]].iloc[0]
+    true_poses = truth.cam_from_world[np.searchsorted(truth.frames, model.frame_index)]
+    return {
+        "video": video,
+        "registered_fraction": float(chosen["registered_fraction"]),
+        "models": int(chosen["models"]),
+        "attempts": int(quality["attempt"].nunique()),
+        "path_error_percent": path_error_percent(
+            invert(model.cam_from_world)[:, :3, 3], invert(true_poses)[:, :3, 3]
+        ),
+        "points": int(chosen["points"]),
+        "mean_track_length": float(chosen["mean_track_length"]),
+        "problems": chosen["problems"],
+        "sfm_s": seconds,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--results", type=Path, default=Path("results"))
+    parser.add_argument("--videos", nargs="+", required=True)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    arguments = parser.parse_args()
+    overrides = {
+        key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in arguments.set)
+    }
+    options = SfmOptions.from_config(overrides)
+    for video in arguments.videos:
+        row = measure_video(arguments.results, video, options, arguments.threads)
+        print(json.dumps({**overrides, **row}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
