@@ -30,6 +30,16 @@ from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct
 from endodepth.training_data.undistortion import read_undistorted
 
 
+def undistorted_K(folder) -> np.ndarray:
+    """``K`` of an undistorted folder; runs older than ``camera.json`` with ``K`` (such as
+    /work/baseline) stored ``fx, fy, cx, cy``."""
+    description = json.loads(folder.camera_path.read_text())
+    if "K" in description:
+        return folder.camera().K
+    fx, fy, cx, cy = (description[key] for key in ("fx", "fy", "cx", "cy"))
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
 def measure_video(results: Path, video: str, options: SfmOptions, threads: int) -> dict:
     folder = read_undistorted(results / "videos" / video / "undistorted")
     truth = read_truth(results / "synthetic" / video / "truth")
@@ -39,7 +49,7 @@ def measure_video(results: Path, video: str, options: SfmOptions, threads: int) 
             folder.images,
             folder.image_names(),
             folder.mask_path,
-            folder.camera().K,
+            undistorted_K(folder),
             Path(work) / "sfm",
             options,
             threads=threads,

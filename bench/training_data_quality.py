@@ -34,7 +34,8 @@ import pandas as pd
 from scipy.ndimage import map_coordinates
 
 from endodepth.camera import Camera, project_points, undistortion_maps
-from endodepth.geometry import invert, project, transform, umeyama
+from endodepth.evaluation.sfm_reference import path_error_percent
+from endodepth.geometry import invert, project, transform
 from endodepth.synthetic.truth import read_truth
 from endodepth.training_data.calibration import load_calibration
 from endodepth.training_data.sfm import read_model
@@ -58,12 +59,7 @@ def calibration_errors(calibration_path: Path, camera: Camera) -> dict:
 def trajectory_error(model, truth) -> float:
     """Camera-centre RMSE after a similarity fit, % of the true path length."""
     true_poses = truth.cam_from_world[np.searchsorted(truth.frames, model.frame_index)]
-    true_centres = invert(true_poses)[:, :3, 3]
-    centres = invert(model.cam_from_world)[:, :3, 3]
-    scale, rotation, translation = umeyama(centres, true_centres)
-    error = np.linalg.norm(scale * centres @ rotation.T + translation - true_centres, axis=1)
-    path = np.linalg.norm(np.diff(true_centres, axis=0), axis=1).sum()
-    return float(100 * np.sqrt(np.mean(error**2)) / path)
+    return path_error_percent(invert(model.cam_from_world)[:, :3, 3], invert(true_poses)[:, :3, 3])
 
 
 def sample(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -194,7 +190,7 @@ def evaluate_video(root: Path, row: pd.Series, cameras_per_video: float) -> dict
         "video": row["video"],
         **calibration_errors(calibration_path, truth.camera),
         "registered_fraction": float(chosen["registered_fraction"]),
-        "sfm_attempts": len(quality),
+        "sfm_attempts": quality["attempt"].nunique(),
         "sfm_points": int(chosen["points"]),
         "mean_reprojection_error_px": float(chosen["mean_reprojection_error_px"]),
         "trajectory_error_percent_of_path": trajectory_error(model, truth),

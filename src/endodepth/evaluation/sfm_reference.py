@@ -132,7 +132,8 @@ def measure_sfm(
     ``options`` and ``point_filter`` default to the stages' defaults.
 
     Returns ``frames, models, registered, path_error_percent`` (registered frames that the
-    reference also has), ``points, filtered_points`` (inliers of the point filter),
+    reference also has), ``points, filtered_points`` (inliers of the point filter), the inliers of each of its
+    two default filters,
     ``mean_track_length, mean_reprojection_error_px, problems, sfm_s`` (wall seconds).
     """
     with tempfile.TemporaryDirectory(prefix="sfm-reference-") as work:
@@ -163,6 +164,8 @@ def measure_sfm(
         "path_error_percent": path_error_percent(centres, reference.centres[at_reference]),
         "points": len(points),
         "filtered_points": int(points["inlier"].sum()),
+        "statistical_inliers": int(points["inlier_statistical"].sum()),
+        "triangulation_angle_inliers": int(points["inlier_triangulation_angle"].sum()),
         "mean_track_length": float(chosen["mean_track_length"]),
         "mean_reprojection_error_px": float(chosen["mean_reprojection_error_px"]),
         "problems": chosen["problems"],
