@@ -37,8 +37,8 @@ undistort:
   mask_erosion_px: 3
 
 sfm:
-  max_image_size: 3200
-  clahe_clip_limit: 0.0
+  max_image_size: 960
+  clahe_clip_limit: 2.0
   peak_threshold: 0.004
   max_num_features: 4096
   first_octave: -1

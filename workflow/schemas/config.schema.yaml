@@ -167,13 +167,13 @@ properties:
       max_image_size:
         type: integer
         minimum: 100
-        default: 3200
-        description: Frames whose longer side exceeds this are downscaled for SIFT (COLMAP scales the keypoints back to the frame); the model keeps the frames' camera.
+        default: 960
+        description: Frames whose longer side exceeds this are downscaled for SIFT (COLMAP scales the keypoints back to the frame); the model keeps the frames' camera. 960 registered the 35 real 1920x1080 frames in one model (docs/training-data.md); the synthetic frames are smaller.
       clahe_clip_limit:
         type: number
         minimum: 0
-        default: 0.0
-        description: CLAHE (OpenCV, 8 x 8 tiles) on the lightness channel of the frames before SIFT, with this clip limit; 0 turns it off.
+        default: 2.0
+        description: CLAHE (OpenCV, 8 x 8 tiles) on the lightness channel of the frames before SIFT, with this clip limit; 0 turns it off. 2 gave more points on real and synthetic frames (docs/training-data.md).
       peak_threshold:
         type: number
         exclusiveMinimum: 0

@@ -74,8 +74,8 @@ class SfmOptions(StageOptions):
 
     section: ClassVar[str] = "sfm"
 
-    max_image_size: int = 3200
-    clahe_clip_limit: float = 0.0
+    max_image_size: int = 960
+    clahe_clip_limit: float = 2.0
     peak_threshold: float = 0.004
     max_num_features: int = 4096
     first_octave: int = -1
