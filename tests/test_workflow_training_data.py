@@ -45,7 +45,9 @@ def workdir(tmp_path_factory) -> Path:
     config["calibration"]["min_views"] = 6
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
     write_sheet(root, ["v1\tp1\tcam1\tdata/calib.mp4\tdata/v1.mp4"])
-    result = snakemake(root, "results/videos/v1/sparse_stats.tsv")
+    result = snakemake(
+        root, "results/videos/v1/sparse_stats.tsv", "results/videos/v1/sfm_figure.png"
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     return root
 
@@ -63,7 +65,8 @@ def test_outputs_logs_and_benchmarks(workdir):
     assert (sparse.height, sparse.width) == (96, 128) and len(sparse) == 24
     stats = pd.read_csv(video / "sparse_stats.tsv", sep="\t")
     assert stats["projected_points_per_image_mean"].item() > 100
-    for stage in ["calibrate", *STAGES]:
+    assert (video / "sfm_figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for stage in ["calibrate", *STAGES, "sfm_figure"]:
         name = "cam1" if stage == "calibrate" else "v1"
         assert (workdir / f"logs/{stage}/{name}.log").is_file()
         assert (workdir / f"benchmarks/{stage}/{name}.tsv").is_file()
