@@ -1,6 +1,7 @@
 # Default configuration: the embedded synthetic dataset, sized for a 2-core CPU.
 # Every key is documented in workflow/schemas/config.schema.yaml.
 videos: config/videos.tsv
+cameras: config/cameras.tsv
 
 folds:
   test: [patient4]
@@ -19,11 +20,11 @@ synthetic:
   landmark_pixel_noise_px: 1.5
   landmark_surface_noise_mm: 0.5
   landmark_max_depth_ratio: 2.5
-
-calibration:
   board:
     inner_corners: [9, 6]
     square_mm: 2.0
+
+calibration:
   detector: classic
   frame_step: 1
   min_views: 8
@@ -35,8 +36,11 @@ undistort:
   frame_step: 1
   mask_threshold: 12
   mask_erosion_px: 3
+  processing_width: null
 
 sfm:
+  max_image_size: 960
+  clahe_clip_limit: 2.0
   peak_threshold: 0.004
   max_num_features: 4096
   first_octave: -1
@@ -45,12 +49,14 @@ sfm:
   quadratic_overlap: true
   min_num_matches: 15
   seed: 0
+  deterministic: true
   attempts: 3
   min_registered_fraction: 0.95
   max_reprojection_error_px: 1.0
   min_mean_track_length: 4.0
   max_step_ratio: 10.0
   fail_registered_fraction: 0.5
+  on_quality_failure: warn
 
 filter_points:
   methods: [statistical, triangulation_angle]
@@ -120,6 +126,7 @@ evaluation:
     max_depth_mm: null
   ct:
     n_points: 3000
+    landmark_tolerance_mm: 5.0
     seed: 0
   fusion:  # docs/evaluation.md, section 7; d = the video's median sparse SfM depth
     scaling: global
@@ -132,6 +139,14 @@ evaluation:
     n_points: 5000
     viewed_spacing_mm: 0.25
     seed: 0
+
+inference:
+  batch_size: 8
+  height: null  # null: sparse_data.height, the training resolution
+  width: null
+  point_clouds: false
+  preview_height: 256
+  preview_fps: 10.0
 
 imlop:
   theta_max_deg: 15.0

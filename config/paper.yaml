@@ -3,6 +3,7 @@
 #     snakemake --configfile config/paper.yaml results/fold_patient4/eval.csv
 # Every key is documented in workflow/schemas/config.schema.yaml.
 videos: config/videos.tsv
+cameras: config/cameras.tsv
 
 folds:
   test: [patient4]
@@ -21,11 +22,11 @@ synthetic:
   landmark_pixel_noise_px: 1.5
   landmark_surface_noise_mm: 0.5
   landmark_max_depth_ratio: 2.5
-
-calibration:
   board:
     inner_corners: [9, 6]
     square_mm: 2.0
+
+calibration:
   detector: classic
   frame_step: 1
   min_views: 8
@@ -37,8 +38,11 @@ undistort:
   frame_step: 1
   mask_threshold: 12
   mask_erosion_px: 3
+  processing_width: null
 
 sfm:
+  max_image_size: 960
+  clahe_clip_limit: 2.0
   peak_threshold: 0.004
   max_num_features: 4096
   first_octave: -1
@@ -47,12 +51,14 @@ sfm:
   quadratic_overlap: true
   min_num_matches: 15
   seed: 0
+  deterministic: true
   attempts: 3
   min_registered_fraction: 0.95
   max_reprojection_error_px: 1.0
   min_mean_track_length: 4.0
   max_step_ratio: 10.0
   fail_registered_fraction: 0.5
+  on_quality_failure: warn
 
 filter_points:
   methods: [statistical, triangulation_angle]
@@ -117,6 +123,7 @@ evaluation:
     max_depth_mm: null
   ct:
     n_points: 3000
+    landmark_tolerance_mm: 5.0
     seed: 0
   fusion:  # docs/evaluation.md, section 7; d = the video's median sparse SfM depth
     scaling: global
@@ -129,6 +136,14 @@ evaluation:
     n_points: 5000
     viewed_spacing_mm: 0.25
     seed: 0
+
+inference:
+  batch_size: 8
+  height: null  # null: sparse_data.height, the training resolution
+  width: null
+  point_clouds: false
+  preview_height: 256
+  preview_fps: 10.0
 
 imlop:
   theta_max_deg: 15.0

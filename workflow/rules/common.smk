@@ -2,51 +2,91 @@
 
 from pathlib import Path
 
-import pandas as pd
-from snakemake.exceptions import WorkflowError
+import yaml
+from snakemake.logging import logger
+from snakemake.persistence import ParamsChange
 from snakemake.utils import validate
 
 from endodepth.folds import fold_videos
+from endodepth.learning.training import TrainingOptions
+from endodepth.sheets import SheetError, read_sheet
 
-OPTIONAL_COLUMNS = ["ct_surface", "landmarks", "truth"]
-FILE_COLUMNS = ["calibration_video", "video_file"] + OPTIONAL_COLUMNS
+SCHEMAS = Path(workflow.basedir) / "workflow/schemas"
+VIDEO_FILES = ["video_file", "ct_surface", "landmarks", "truth"]
+CAMERA_FILES = ["calibration", "intrinsics", "fov_mask"]
 
 
 validate(config, schema="../schemas/config.schema.yaml")
 
 
-def load_video_sheet(path):
-    """Read and check the video sheet; every problem is reported with the sheet's path."""
-    if not Path(path).is_file():
-        raise FileNotFoundError(
-            f"video sheet {path} (config key `videos`) does not exist"
-        )
-    sheet = pd.read_csv(path, sep="\t", dtype=str, comment="#", keep_default_na=False)
-    for column in OPTIONAL_COLUMNS:
-        if column not in sheet:
-            sheet[column] = ""
-    try:
-        validate(sheet.replace("", None), schema="../schemas/videos.schema.yaml")
-    except WorkflowError as error:
-        raise WorkflowError(f"video sheet {path} is invalid (rows count from 0)", error)
-    duplicated = sheet["video"][sheet["video"].duplicated()].tolist()
-    if duplicated:
-        raise ValueError(f"{path}: video ids must be unique; repeated: {duplicated}")
-    calibrations = sheet.groupby("camera")["calibration_video"].nunique()
-    ambiguous = calibrations[calibrations > 1].index.tolist()
-    if ambiguous:
-        raise ValueError(
-            f"{path}: each camera needs one calibration video; cameras {ambiguous} have several"
-        )
-    for row in sheet.itertuples():
-        for column in FILE_COLUMNS:
+def list_only_changed_params():
+    """Make ``--list-changes params`` list only outputs whose params changed.
+
+    Snakemake 9.27 iterates the files of every ``ParamsChange`` it builds, also of an empty one
+    (no change), so the command listed every output (``snakemake.persistence.ParamsChange``:
+    ``__or__`` returns the empty right operand with its files, ``__iter__`` yields them). An
+    empty change now yields no file; a real change still yields its files.
+    """
+    iterate = ParamsChange.__iter__
+
+    def changed_files(change):
+        return iterate(change) if change else iter(())
+
+    if getattr(iterate, "__name__", "") != "changed_files":
+        ParamsChange.__iter__ = changed_files
+
+
+list_only_changed_params()
+
+
+def sheet_schema(name):
+    return yaml.safe_load((SCHEMAS / name).read_text())
+
+
+def check_files(sheet, path, columns):
+    """Every file a sheet names exists (files under results/ are made by the pipeline)."""
+    id_column = sheet.index.name
+    for number, row in enumerate(sheet.itertuples(index=False), start=1):
+        for column in columns:
             value = getattr(row, column)
             if value and not value.startswith("results/") and not Path(value).exists():
-                raise FileNotFoundError(
-                    f"{path}: video {row.video}: {column} file {value} does not exist; "
-                    "fix the path in the sheet or remove the row"
+                raise SheetError(
+                    f"sheet {path}, row {number} ({id_column} {getattr(row, id_column)}), "
+                    f"column {column}: {value} does not exist; fix the path or remove the row"
                 )
-    return sheet.set_index("video", drop=False)
+
+
+def load_camera_sheet(path):
+    """Read and check the camera sheet (workflow/schemas/cameras.schema.yaml)."""
+    sheet = read_sheet(path, sheet_schema("cameras.schema.yaml"), "cameras")
+    for number, row in enumerate(sheet.itertuples(index=False), start=1):
+        if bool(row.calibration) == bool(row.intrinsics):
+            raise SheetError(
+                f"sheet {path}, row {number} (camera {row.camera}), columns calibration and "
+                "intrinsics: give exactly one, a checkerboard recording (with board_columns, "
+                "board_rows, square_mm) or a known intrinsics file"
+            )
+    check_files(sheet, path, CAMERA_FILES)
+    return sheet
+
+
+def load_video_sheet(path, cameras):
+    """Read and check the video sheet (workflow/schemas/videos.schema.yaml)."""
+    sheet = read_sheet(path, sheet_schema("videos.schema.yaml"), "videos")
+    for number, row in enumerate(sheet.itertuples(index=False), start=1):
+        where = f"sheet {path}, row {number} (video {row.video})"
+        if row.camera not in cameras.index:
+            raise SheetError(
+                f"{where}, column camera: {row.camera} is not in the camera sheet "
+                f"{config['cameras']} (known: {sorted(cameras.index)}); add it there"
+            )
+        if row.end is not None and row.end <= row.start:
+            raise SheetError(
+                f"{where}, columns start and end: the segment [{row.start}, {row.end}) is empty; "
+                "end (exclusive) must be greater than start"
+            )
+    check_files(sheet, path, VIDEO_FILES)
+    return sheet
 
 
 def check_folds(sheet, folds):
@@ -58,15 +98,58 @@ def check_folds(sheet, folds):
                 f"config folds.{role}: patients {unknown} are not in the video sheet "
                 f"{config['videos']} (known: {sorted(patients)})"
             )
+    both = sorted(set(folds["test"]) & set(folds["validation"]))
+    if both:
+        raise ValueError(
+            f"config folds: patients {both} are both test patients and validation subjects; "
+            "the validation loss selects the model, so a test patient there leaks its data into "
+            "the model selection: pick validation subjects that are never tested"
+        )
 
 
-videos = load_video_sheet(config["videos"])
+def check_ct_columns(sheet, path):
+    """A CT evaluation needs both ct_surface and landmarks: one without the other is an error."""
+    for row in sheet.itertuples():
+        if bool(row.ct_surface) != bool(row.landmarks):
+            given, missing = (
+                ("ct_surface", "landmarks")
+                if row.ct_surface
+                else ("landmarks", "ct_surface")
+            )
+            raise ValueError(
+                f"{path}: video {row.video} names a {given} file but no {missing}; the CT "
+                f"evaluation needs both: add the {missing} file or remove the {given}"
+            )
+
+
+def warn_test_videos_without_ct(sheet, folds):
+    """Say loudly which test videos get no CT evaluation (no ct_surface and landmarks)."""
+    for patient in folds["test"]:
+        for video in fold_videos(sheet, patient, folds["validation"]).test:
+            if not sheet.loc[video, "ct_surface"]:
+                logger.warning(
+                    f"WARNING: test video {video} (fold_{patient}) has no ct_surface and "
+                    f"landmarks in {config['videos']}: results/fold_{patient}/eval.csv will "
+                    "hold no CT rows for it"
+                )
+
+
+def check_stage_options():
+    """Build every options class checked beyond the schema, so a bad value stops the run now."""
+    TrainingOptions.from_config(config["training"])
+
+
+cameras = load_camera_sheet(config["cameras"])
+videos = load_video_sheet(config["videos"], cameras)
 check_folds(videos, config["folds"])
+check_ct_columns(videos, config["videos"])
+warn_test_videos_without_ct(videos, config["folds"])
+check_stage_options()
 
 
 wildcard_constraints:
     video="|".join(videos.index),
-    camera="|".join(videos["camera"].unique()),
+    camera="|".join(cameras.index),
     patient="|".join(videos["patient"].unique()),
     subject="[A-Za-z0-9_-]+",
 
@@ -75,8 +158,38 @@ def video_row(wildcards):
     return videos.loc[wildcards.video]
 
 
-def camera_calibration_video(wildcards):
-    return videos.loc[videos["camera"] == wildcards.camera, "calibration_video"].iloc[0]
+def camera_calibration_inputs(wildcards):
+    """The calibrate rule's input: the camera's intrinsics file or checkerboard recording."""
+    row = cameras.loc[wildcards.camera]
+    if row["intrinsics"]:
+        return {"intrinsics": row["intrinsics"]}
+    return {"recording": row["calibration"]}
+
+
+def camera_board(wildcards):
+    """The camera's checkerboard (None for known intrinsics)."""
+    row = cameras.loc[wildcards.camera]
+    if row["intrinsics"]:
+        return None
+    columns, rows = int(row["board_columns"]), int(row["board_rows"])
+    return {"columns": columns, "rows": rows, "square_mm": float(row["square_mm"])}
+
+
+def undistort_inputs(wildcards):
+    """The undistort rule's input: the video, its camera's calibration and mask if given."""
+    row = video_row(wildcards)
+    inputs = {"video": row["video_file"], "calibration": video_calibration(wildcards)}
+    mask = cameras.loc[row["camera"], "fov_mask"]
+    if mask:
+        inputs["fov_mask"] = mask
+    return inputs
+
+
+def video_segment(wildcards):
+    """The video's segment: source indices start (inclusive), end (exclusive or None), stride."""
+    row = video_row(wildcards)
+    end = None if row["end"] is None else int(row["end"])
+    return {"start": int(row["start"]), "end": end, "stride": int(row["stride"])}
 
 
 def video_calibration(wildcards):
@@ -155,6 +268,15 @@ def qualitative_video(patient):
     return fold_of(patient).test[0]
 
 
+def fold_members():
+    """Videos in some fold of the config (not the inference-only ones outside the folds)."""
+    members = set()
+    for patient in config["folds"]["test"]:
+        fold = fold_of(patient)
+        members |= set(fold.training + fold.validation + fold.test)
+    return [video for video in videos.index if video in members]
+
+
 def report_inputs(wildcards):
     folds = config["folds"]["test"]
     inputs = {
@@ -169,8 +291,11 @@ def report_inputs(wildcards):
             f"results/cameras/{camera}/calibration.json"
             for camera in videos["camera"].unique()
         ],
-        "sfm_quality": [f"results/videos/{v}/sfm_quality.tsv" for v in videos.index],
-        "sparse_stats": [f"results/videos/{v}/sparse_stats.tsv" for v in videos.index],
+        "sfm_quality": [f"results/videos/{v}/sfm_quality.tsv" for v in fold_members()],
+        "sfm_figures": [f"results/videos/{v}/sfm_figure.png" for v in fold_members()],
+        "sparse_stats": [
+            f"results/videos/{v}/sparse_stats.tsv" for v in fold_members()
+        ],
         "fusions": [f"results/fold_{p}/fusion.csv" for p in folds if fusion_metrics(p)],
     }
     for p in folds:

@@ -1,4 +1,5 @@
-# COLMAP structure from motion of each undistorted video, through pycolmap.
+# COLMAP structure from motion of each undistorted video, through pycolmap. One thread in the
+# deterministic mode (sfm.deterministic, the default): COLMAP varies from run to run on more.
 
 
 rule sfm:
@@ -13,7 +14,7 @@ rule sfm:
         "benchmarks/sfm/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
-    threads: 2
+    threads: 1 if config["sfm"]["deterministic"] else 2
     resources:
         mem_mb=4000,
         runtime=60,
@@ -21,3 +22,24 @@ rule sfm:
         sfm=config["sfm"],
     script:
         "../scripts/sfm.py"
+
+
+rule sfm_figure:
+    input:
+        model="results/videos/{video}/sfm",
+        quality="results/videos/{video}/sfm_quality.tsv",
+        undistorted="results/videos/{video}/undistorted",
+    output:
+        "results/videos/{video}/sfm_figure.png",
+    log:
+        "logs/sfm_figure/{video}.log",
+    benchmark:
+        "benchmarks/sfm_figure/{video}.tsv"
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 1
+    resources:
+        mem_mb=1000,
+        runtime=5,
+    script:
+        "../scripts/sfm_figure.py"

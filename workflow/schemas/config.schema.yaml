@@ -4,11 +4,14 @@ description: >
   section through `params:`, so changing a key reruns that stage and what follows.
 type: object
 additionalProperties: false
-required: [videos, folds]
+required: [videos, cameras, folds]
 properties:
   videos:
     type: string
     description: Path of the video sheet (TSV, see workflow/schemas/videos.schema.yaml).
+  cameras:
+    type: string
+    description: Path of the camera sheet (TSV, see workflow/schemas/cameras.schema.yaml).
   folds:
     type: object
     additionalProperties: false
@@ -89,13 +92,9 @@ properties:
         minimum: 1
         default: 2.5
         description: Landmarks lie on near, well-lit tissue, at most this many times the frame's median true depth deep.
-  calibration:
-    type: object
-    additionalProperties: false
-    description: Checkerboard calibration of each endoscope camera (rule `calibrate`).
-    properties:
       board:
         type: object
+        description: Checkerboard of the synthetic cameras' calibration videos (the camera sheet names the same board for them).
         additionalProperties: false
         properties:
           inner_corners:
@@ -110,6 +109,11 @@ properties:
             exclusiveMinimum: 0
             default: 2.0
             description: Side of one square in millimetres.
+  calibration:
+    type: object
+    additionalProperties: false
+    description: Checkerboard calibration of each endoscope camera of the camera sheet that has a calibration recording (rule `calibrate`; each camera's board is in the camera sheet).
+    properties:
       detector:
         type: string
         enum: [classic, sb]
@@ -119,7 +123,7 @@ properties:
         type: integer
         minimum: 1
         default: 1
-        description: Search the board in every n-th frame of the calibration video.
+        description: Search the board in every n-th frame of the calibration recording.
       min_views:
         type: integer
         minimum: 3
@@ -159,11 +163,26 @@ properties:
         minimum: 0
         default: 3
         description: Erosion radius (pixels, undistorted image) of the field-of-view mask.
+      processing_width:
+        type: [integer, "null"]
+        minimum: 16
+        default: null
+        description: Width (pixels) the frames are resized to before undistortion, the height scaled alike (cv2.resize INTER_AREA; fx' = fx s, cx' = (cx + 0.5) s - 0.5); SfM and the training data work at this size. null, as recorded.
   sfm:
     type: object
     additionalProperties: false
     description: COLMAP structure from motion through pycolmap (rule `sfm`).
     properties:
+      max_image_size:
+        type: integer
+        minimum: 100
+        default: 960
+        description: Frames whose longer side exceeds this are downscaled for SIFT (COLMAP scales the keypoints back to the frame); the model keeps the frames' camera. 960 registered the 35 real 1920x1080 frames in one model (docs/training-data.md); the synthetic frames are smaller.
+      clahe_clip_limit:
+        type: number
+        minimum: 0
+        default: 2.0
+        description: CLAHE (OpenCV, 8 x 8 tiles) on the lightness channel of the frames before SIFT, with this clip limit; 0 turns it off. 2 gave more points on real and synthetic frames (docs/training-data.md).
       peak_threshold:
         type: number
         exclusiveMinimum: 0
@@ -203,6 +222,10 @@ properties:
         minimum: 0
         default: 0
         description: Mapper random seed of the first attempt; attempt i uses seed + i.
+      deterministic:
+        type: boolean
+        default: true
+        description: Run feature extraction, matching and mapping on one thread so that the same video always gives the same model (with more threads COLMAP's results vary from run to run); false uses the rule's threads (see bench/sfm_determinism.py for the price).
       attempts:
         type: integer
         minimum: 1
@@ -234,7 +257,12 @@ properties:
         minimum: 0
         maximum: 1
         default: 0.5
-        description: The video's job fails when the best attempt registers fewer frames than this fraction.
+        description: The video's job fails when the chosen model registers fewer frames than this fraction.
+      on_quality_failure:
+        type: string
+        enum: [warn, stop]
+        default: warn
+        description: When even the chosen model fails the quality checks above, warn (log and the report's SfM table show its problems) and go on with it, or stop the video's job with the reason.
   filter_points:
     type: object
     additionalProperties: false
@@ -533,6 +561,11 @@ properties:
             type: integer
             default: 0
             description: Seed of the point sampling; frame f of a video uses seed + f.
+          landmark_tolerance_mm:
+            type: number
+            exclusiveMinimum: 0
+            default: 5.0
+            description: Every landmark (x_mm, y_mm, z_mm) must lie within this distance of the CT surface, else the run stops naming both files (the units rule, docs/evaluation.md; a mesh in other units than mm fails it).
       fusion:
         type: object
         additionalProperties: false
@@ -587,6 +620,42 @@ properties:
             type: integer
             default: 0
             description: Seed of the vertex sampling for IMLOP.
+  inference:
+    type: object
+    additionalProperties: false
+    description: Depth for any video from a trained model, no SfM needed (rule `infer`, results/inference/{model}/{video}/).
+    properties:
+      batch_size:
+        type: integer
+        minimum: 1
+        default: 8
+        description: Frames per forward pass.
+      height:
+        type: [integer, "null"]
+        minimum: 32
+        multipleOf: 32
+        default: null
+        description: Network grid height the frames are resized to; null takes sparse_data.height, the resolution the pipeline's models are trained at (set it for a model trained at another resolution).
+      width:
+        type: [integer, "null"]
+        minimum: 32
+        multipleOf: 32
+        default: null
+        description: Network grid width; null takes sparse_data.width.
+      point_clouds:
+        type: boolean
+        default: false
+        description: Also write a coloured PLY point cloud per frame (points/NNNNNN.ply, network units, camera frame).
+      preview_height:
+        type: integer
+        minimum: 16
+        default: 256
+        description: Height (pixels) of the preview video preview.mp4 (frame beside colour-mapped depth, both cropped to the crop box).
+      preview_fps:
+        type: number
+        exclusiveMinimum: 0
+        default: 10.0
+        description: Frame rate of the preview video.
   imlop:
     type: object
     additionalProperties: false

@@ -1,9 +1,7 @@
 """Rule fuse: one test video's depths fused into a TSDF model and scored against CT."""
 
-import pandas as pd
-
 from endodepth.atomic import atomic_path
-from endodepth.evaluation.ct import read_surface
+from endodepth.evaluation.ct import read_landmarks, read_surface
 from endodepth.evaluation.fusion import FusionOptions, fusion_evaluation, plot_fusion, write_mesh
 from endodepth.evaluation.imlop import ImlopOptions
 from endodepth.evaluation.prediction import load_predictions
@@ -27,7 +25,7 @@ outcome = fusion_evaluation(
     video,
     load_sparse_grid(snakemake.input.sparse),
     surface,
-    pd.read_csv(snakemake.input.landmarks),
+    read_landmarks(snakemake.input.landmarks),
     options,
     ImlopOptions.from_config(snakemake.params.imlop),
     true_cam_from_ct,

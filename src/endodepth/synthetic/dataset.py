@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
-import cv2
 import numpy as np
 
 from endodepth.atomic import atomic_path
@@ -32,7 +31,7 @@ from endodepth.synthetic.sensor import Sensor
 from endodepth.synthetic.texture import make_slopes, make_texture
 from endodepth.synthetic.trajectory import make_trajectory
 from endodepth.synthetic.truth import write_depth, write_poses
-from endodepth.video import write_video
+from endodepth.video import write_image, write_video
 
 __all__ = ["OUTPUTS", "SyntheticOptions", "subject_generators", "synthesize_subject"]
 
@@ -70,6 +69,7 @@ class SyntheticOptions(StageOptions):
     landmark_pixel_noise_px: float = 1.5
     landmark_surface_noise_mm: float = 0.5
     landmark_max_depth_ratio: float = 2.5
+    board: Board = Board()
 
 
 def subject_generators(seed: int, subject: str) -> dict[str, np.random.Generator]:
@@ -94,7 +94,7 @@ class _Progress:
 
 
 def synthesize_subject(
-    subject: str, options: SyntheticOptions, board: Board, folder: str | os.PathLike
+    subject: str, options: SyntheticOptions, folder: str | os.PathLike
 ) -> dict[str, float]:
     """Write all files of ``subject`` into ``folder`` (see :data:`OUTPUTS` and ``truth/``).
 
@@ -145,7 +145,7 @@ def synthesize_subject(
 
     cam_from_board, calibration = calibration_video(
         camera,
-        board,
+        options.board,
         options.calibration_frames,
         rng["calibration_poses"],
         rng["calibration_noise"],
@@ -194,8 +194,7 @@ def synthesize_subject(
         landmarks,
     )
     with atomic_path(folder / "contact_sheet.png") as path:
-        if not cv2.imwrite(str(path), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR)):
-            raise OSError(f"cannot write the contact sheet {path}")
+        write_image(path, sheet)
     lap("contact sheet")
     log.info(
         "%s: done in %.1f s (%s)",
