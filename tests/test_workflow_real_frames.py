@@ -42,9 +42,10 @@ def workdir(tmp_path_factory) -> Path:
     (root / "config/videos.tsv").write_text(
         "video\tpatient\tcamera\tvideo_file\tstart\tend\trole\n"
         f"real\tr1\tsinus\t{FRAMES}\t{FIRST}\t{END}\tinference\n"
+        f"other\tr2\tsinus\t{FRAMES}\t{FIRST}\t{END}\tinference\n"
     )
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
-    config["folds"] = {"test": ["r1"], "validation": ["r1"]}
+    config["folds"] = {"test": ["r1"], "validation": ["r2"]}
     config["undistort"]["processing_width"] = WIDTH
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
     result = snakemake(root, "results/videos/real/sparse_stats.tsv")
