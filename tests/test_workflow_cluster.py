@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+import pandas as pd
 import pytest
 import yaml
 from test_workflow_training_data import CAMERAS, write_sheet
@@ -69,10 +70,23 @@ def slurm_states(job_ids: list[str]) -> dict[str, str]:
     return dict(line.split("|")[:2] for line in result.stdout.split())
 
 
+WALL_TIMES = ["features_s", "mapping_s", "sfm_s"]
+"""The columns of ``sfm_quality.tsv`` that hold the clock's seconds, which differ run to run."""
+
+
+def content(path: Path) -> bytes:
+    """A file's bytes; for ``sfm_quality.tsv`` its table without the wall-time columns."""
+    if path.name != "sfm_quality.tsv":
+        return path.read_bytes()
+    table = pd.read_csv(path, sep="\t").drop(columns=WALL_TIMES)
+    return table.to_csv(sep="\t", index=False).encode()
+
+
 def checksums(workdir: Path) -> dict[str, str]:
-    """SHA-256 of every file under ``results/``, by path relative to the workdir."""
+    """SHA-256 of every file under ``results/`` (:func:`content`), by path relative to the
+    workdir."""
     files = sorted(p for p in (workdir / "results").rglob("*") if p.is_file())
-    return {str(p.relative_to(workdir)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+    return {str(p.relative_to(workdir)): hashlib.sha256(content(p)).hexdigest() for p in files}
 
 
 @pytest.fixture(scope="module")
