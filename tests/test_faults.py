@@ -522,7 +522,7 @@ SHEET_CASES = {
         [GOOD_ROWS[0] + ["data/v1.mp4", ""], GOOD_ROWS[1] + ["", ""]],
         ["ct_surface", "landmarks"],
         None,
-        [r"video v1 names a ct_surface file but no landmarks"],
+        [r"row 1 \(video v1\), column landmarks: the row names a ct_surface file but no landmarks"],
     ),
     "removed_landmarks": (
         [GOOD_ROWS[0] + ["data/v1.mp4", "data/removed.csv"], GOOD_ROWS[1] + ["", ""]],

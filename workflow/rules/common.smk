@@ -109,16 +109,17 @@ def check_folds(sheet, folds):
 
 def check_ct_columns(sheet, path):
     """A CT evaluation needs both ct_surface and landmarks: one without the other is an error."""
-    for row in sheet.itertuples():
+    for number, row in enumerate(sheet.itertuples(index=False), start=1):
         if bool(row.ct_surface) != bool(row.landmarks):
             given, missing = (
                 ("ct_surface", "landmarks")
                 if row.ct_surface
                 else ("landmarks", "ct_surface")
             )
-            raise ValueError(
-                f"{path}: video {row.video} names a {given} file but no {missing}; the CT "
-                f"evaluation needs both: add the {missing} file or remove the {given}"
+            raise SheetError(
+                f"sheet {path}, row {number} (video {row.video}), column {missing}: the row "
+                f"names a {given} file but no {missing}; the CT evaluation needs both: add "
+                f"the {missing} file or remove the {given}"
             )
 
 
