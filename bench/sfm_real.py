@@ -20,7 +20,7 @@ import json
 import tempfile
 from pathlib import Path
 
-import yaml
+from sfm_overrides import add_set_option, sfm_overrides
 
 from endodepth.evaluation.sfm_reference import measure_sfm, read_reference, resize_frames
 from endodepth.training_data.sfm import SfmOptions
@@ -33,11 +33,9 @@ def main() -> None:
     parser.add_argument("--folder", type=Path, default=FOLDER)
     parser.add_argument("--width", type=int, default=0, help="resize frames first (0: as given)")
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    add_set_option(parser)
     arguments = parser.parse_args()
-    overrides = {
-        key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in arguments.set)
-    }
+    overrides = sfm_overrides(arguments.set)
     options = SfmOptions.from_config(overrides)
     reference = read_reference(arguments.folder)
     with tempfile.TemporaryDirectory(prefix="sfm-real-") as work:

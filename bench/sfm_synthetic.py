@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-import yaml
+from sfm_overrides import add_set_option, sfm_overrides
 
 from endodepth.evaluation.sfm_reference import path_error_percent
 from endodepth.geometry import invert
@@ -79,11 +79,9 @@ def main() -> None:
     parser.add_argument("--results", type=Path, default=Path("results"))
     parser.add_argument("--videos", nargs="+", required=True)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    add_set_option(parser)
     arguments = parser.parse_args()
-    overrides = {
-        key: yaml.safe_load(value) for key, value in (item.split("=", 1) for item in arguments.set)
-    }
+    overrides = sfm_overrides(arguments.set)
     options = SfmOptions.from_config(overrides)
     for video in arguments.videos:
         row = measure_video(arguments.results, video, options, arguments.threads)
