@@ -8,7 +8,7 @@ from snakemake.persistence import ParamsChange
 from snakemake.utils import validate
 
 from endodepth.folds import fold_videos
-from endodepth.learning.training import TrainingOptions
+from endodepth.learning.training_options import TrainingOptions
 from endodepth.sheets import SheetError, read_sheet
 
 SCHEMAS = Path(workflow.basedir) / "workflow/schemas"

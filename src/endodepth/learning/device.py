@@ -7,29 +7,17 @@ Shared by training (:mod:`endodepth.learning.training`) and prediction
 from __future__ import annotations
 
 import contextlib
-import re
 
 import torch
 
+from endodepth.learning.training_options import check_device_name
+
 __all__ = [
-    "DEVICE_NAMES",
     "autocast_context",
-    "check_device_name",
     "cpu_supports_bf16",
     "resolve_autocast",
     "resolve_device",
 ]
-
-DEVICE_NAMES = re.compile(r"auto|cpu|cuda(:[0-9]+)?|mps")
-"""The values the option ``device`` accepts (torch device strings this project runs on)."""
-
-
-def check_device_name(name: str) -> None:
-    """Raise ``ValueError`` unless ``name`` is ``auto``, ``cpu``, ``cuda``, ``cuda:N`` or ``mps``."""
-    if not DEVICE_NAMES.fullmatch(name):
-        raise ValueError(
-            f"config training.device is {name!r}: use auto, cpu, cuda, cuda:N (a GPU index) or mps"
-        )
 
 
 def resolve_device(name: str) -> torch.device:

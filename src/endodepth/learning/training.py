@@ -23,21 +23,15 @@ import shutil
 import time
 import warnings
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 import pandas as pd
 import torch
 
 from endodepth.atomic import atomic_path
-from endodepth.learning.device import (
-    autocast_context,
-    check_device_name,
-    resolve_autocast,
-    resolve_device,
-)
+from endodepth.learning.device import autocast_context, resolve_autocast, resolve_device
 from endodepth.learning.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
 from endodepth.learning.losses import (
     DepthConsistencyLoss,
@@ -47,7 +41,7 @@ from endodepth.learning.losses import (
 )
 from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
-from endodepth.options import StageOptions
+from endodepth.learning.training_options import TrainingOptions
 from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video
 
 __all__ = [
@@ -56,6 +50,7 @@ __all__ = [
     "TrainingOptions",
     "TrainingOutputs",
     "compute_losses",
+    "lambda_schedule",
     "make_optimizer",
     "plot_curves",
     "process_batch",
@@ -68,66 +63,14 @@ log = logging.getLogger(__name__)
 RESUMABLE_CHANGES = {"epochs", "num_workers", "log_every_s"}
 
 
-@dataclass(frozen=True)
-class TrainingOptions(StageOptions):
-    """All training options (config section ``training``), with the paper's values where it
-    gives them."""
-
-    section: ClassVar[str] = "training"
-
-    seed: int = 0
-    device: str = "auto"
-    epochs: int = 80
-    pairs_per_epoch: int = 2000
-    validation_pairs: int = 200
-    batch_size: int = 8
-    frame_interval: tuple[int, int] = (5, 30)
-    min_points: int = 10
-    augment: bool = True
-    lambda_1: float = 20.0
-    lambda_2_before: float = 0.1
-    lambda_2_after: float = 5.0
-    lambda_2_switch_epoch: int = 20
-    consistency: str = "paper"
-    depth_scaling_epsilon: float = 1e-8
-    depth_scaling_min_relative_depth: float | None = None
-    warp_mask_threshold: float = 0.9
-    lr_min: float = 1e-4
-    lr_max: float = 1e-3
-    lr_half_cycle_steps: int = 2000
-    momentum: float = 0.9
-    grad_clip_norm: float = 10.0
-    channels_last: bool = True
-    autocast: str = "auto"
-    num_workers: int = 1
-    log_every_s: float = 30.0
-
-    def __post_init__(self) -> None:
-        """Checks the JSON schema cannot express (config validated at the edge: the workflow
-        builds these options when it starts)."""
-        low, high = self.frame_interval
-        if low > high:
-            raise ValueError(
-                f"config training.frame_interval is [{low}, {high}]: it is [min, max] of |j - k|, "
-                "so min must not exceed max (paper: [5, 30])"
-            )
-        if self.lr_min > self.lr_max:
-            raise ValueError(
-                f"config training: lr_min ({self.lr_min}) exceeds lr_max ({self.lr_max}); the "
-                "cyclic learning rate runs from lr_min up to lr_max (paper: 1e-4 to 1e-3)"
-            )
-        check_device_name(self.device)
-
-    def to_dict(self) -> dict:
-        values = asdict(self)
-        values["frame_interval"] = list(self.frame_interval)
-        return values
-
-    @property
-    def schedule(self) -> LambdaSchedule:
-        return LambdaSchedule(
-            self.lambda_1, self.lambda_2_before, self.lambda_2_after, self.lambda_2_switch_epoch
-        )
+def lambda_schedule(options: TrainingOptions) -> LambdaSchedule:
+    """The loss weights of eq. 12 over the epochs, from ``options``."""
+    return LambdaSchedule(
+        options.lambda_1,
+        options.lambda_2_before,
+        options.lambda_2_after,
+        options.lambda_2_switch_epoch,
+    )
 
 
 @dataclass(frozen=True)
@@ -539,7 +482,7 @@ class Trainer:
     def run_epoch(self, epoch: int) -> dict[str, float]:
         """Train on epoch ``epoch``'s pairs, then validate; returns its row of the curves."""
         self.sampler.set_epoch(epoch)
-        lambda_2 = self.options.schedule.lambda_2(epoch)
+        lambda_2 = lambda_schedule(self.options).lambda_2(epoch)
         losses = EpochLosses()
         self.progress.start_epoch()
         for step, batch in enumerate(self.loader):
@@ -572,7 +515,7 @@ class Trainer:
             "data_wait_share": self.progress.wait / train_seconds,
         }
         record |= validate(
-            self.siamese, self.val_loader, self.device, self.dtype, self.options.schedule
+            self.siamese, self.val_loader, self.device, self.dtype, lambda_schedule(self.options)
         )
         record["seconds"] = self.progress.epoch_seconds()
         return record
