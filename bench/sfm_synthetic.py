@@ -70,6 +70,9 @@ def measure_video(results: Path, video: str, options: SfmOptions, threads: int) 
         "points": int(chosen["points"]),
         "mean_track_length": float(chosen["mean_track_length"]),
         "problems": chosen["problems"],
+        "extraction_s": float(chosen["extraction_s"]),
+        "matching_s": float(chosen["matching_s"]),
+        "mapping_s": float(chosen["sfm_s"] - chosen["features_s"]),
         "sfm_s": seconds,
     }
 

@@ -2,6 +2,7 @@
 
     python bench/training_step.py                      # default and paper config
     python bench/training_step.py --configs config/config.yaml --steps 20
+    python bench/training_step.py --configs config/config.yaml --autocast off   # force float32
 
 For each config it builds the fold's training data loader (DataLoader workers as configured),
 the network, layers, losses and optimizer exactly as training does, runs ``--warmup`` steps,
@@ -14,6 +15,7 @@ when they exist at the config's resolution, otherwise generated videos of that r
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
 from pathlib import Path
@@ -54,8 +56,10 @@ def fold_videos(config: dict) -> tuple[list[SparseVideo], str]:
     return videos, f"generated {height}x{width}"
 
 
-def benchmark(config_path: Path, steps: int, warmup: int) -> dict:
+def benchmark(config_path: Path, steps: int, warmup: int, autocast: str | None = None) -> dict:
     config = yaml.safe_load(config_path.read_text())
+    if autocast:
+        config["training"]["autocast"] = autocast
     options = TrainingOptions.from_config(config["training"])
     model_config = ModelOptions.from_config(config["model"])
     videos, source = fold_videos(config)
@@ -69,7 +73,8 @@ def benchmark(config_path: Path, steps: int, warmup: int) -> dict:
         model = model.to(memory_format=torch.channels_last)
     siamese = SiameseLoss(model, options).train()
     optimizer, scheduler = make_optimizer(model, options)
-    dtype = resolve_autocast(options.autocast, device)
+    shape = (2 * options.batch_size, 3, videos[0].height, videos[0].width)
+    dtype = resolve_autocast(options.autocast, device, model, shape)
     scaler = torch.amp.GradScaler(device.type, enabled=dtype == torch.float16)
     sampler = EpochSampler((steps + warmup) * options.batch_size)
     loader = make_loader(
@@ -82,7 +87,7 @@ def benchmark(config_path: Path, steps: int, warmup: int) -> dict:
         batch = next(batches)
         fetched = time.perf_counter()
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-        process_batch(siamese, batch, optimizer, scaler, options, options.lambda_2_before)
+        process_batch(siamese, batch, optimizer, scaler, options, options.lambda_2_before, dtype)
         scheduler.step()
         if device.type == "cuda":
             torch.cuda.synchronize()
@@ -118,13 +123,17 @@ def main() -> None:
     parser.add_argument("--paper-steps", type=int, default=2, help="timed steps for paper.yaml")
     parser.add_argument("--warmup", type=int, default=1)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--autocast", choices=["auto", "off", "bf16"], help="instead of the config's autocast"
+    )
     args = parser.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
     torch.set_num_threads(args.threads)
     rows = []
     for path in args.configs:
         path = path.resolve()
         steps = args.paper_steps if path.name == "paper.yaml" else args.steps
-        rows.append(benchmark(path, steps, args.warmup))
+        rows.append(benchmark(path, steps, args.warmup, args.autocast))
         print(pd.DataFrame(rows[-1:]).to_csv(sep="\t", index=False, header=len(rows) == 1), end="")
     slow = [row["config"] for row in rows if row["data_wait_share"] >= 0.1]
     if slow:

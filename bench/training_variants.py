@@ -1,79 +1,99 @@
-"""Train one fold with config overrides and score the model against the dense synthetic truth.
+"""Train the default fold with config overrides and score it on the validation subject only.
 
-    python bench/training_variants.py --out /tmp/variants/clip1 --set grad_clip_norm=1.0
-    python bench/training_variants.py --out /tmp/variants/clip10 --set grad_clip_norm=10 \
-        --set epochs=12
+    python bench/training_variants.py --out /tmp/variants/base
+    python bench/training_variants.py --out /tmp/variants/e20 --set training.epochs=20
+    python bench/training_variants.py --out /tmp/variants/c24 --set model.first_channels=24
 
-Runs ``endodepth.learning.training.train`` on the sparse data of the default fold (the workflow's
-``results/videos/{video}/sparse`` folders, so run it after the sparse_data stage) with the
-``training`` section of ``--config`` updated by each ``--set key=value`` (YAML values), one
-torch thread and data prepared in the training process. Then predicts the test video and prints
-the validation loss of every epoch and the dense-truth metrics of both scalings (the
-``evaluate_dense_truth`` rule's numbers). Used for the choices in docs/training.md.
+Runs ``endodepth.learning.training.train`` on the sparse data of the config's first fold (the
+workflow's ``results/videos/{video}/sparse`` folders, so run it after the sparse_data stage),
+with each ``--set section.key=value`` (sections ``training`` and ``model``, YAML values), on
+``--threads`` torch threads. Then predicts the fold's **validation** videos and prints one TSV
+row: the options set, the wall time and pairs/s of training, the best epoch's validation loss,
+and the validation videos' SfM-based (depth scaling, eq. 6) and dense-truth (median scaling)
+abs rel and delta < 1.25, the numbers of the ``evaluate_sfm`` and ``evaluate_dense_truth``
+rules. The test patient's videos are never predicted here: settings are chosen on the
+validation subject (docs/training.md, "Tuning protocol").
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import time
 from pathlib import Path
 
 import pandas as pd
 import torch
 import yaml
 from fold import ROOT, first_fold, sparse_folders, video_sheet
+from training_profile import with_overrides
 
-from endodepth.evaluation.fold import DenseTruthOptions, dense_truth_evaluation, load_truth_on_grid
+from endodepth.evaluation.fold import (
+    DenseTruthOptions,
+    dense_truth_evaluation,
+    load_truth_on_grid,
+    sfm_evaluation,
+)
 from endodepth.evaluation.prediction import PredictionOptions, load_predictions, predict_video
 from endodepth.learning.model import ModelOptions, load_model
 from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
 from endodepth.training_data.sparse_video import load_sparse_grid, load_sparse_video
 
 
-def dense_truth_scores(model_path: Path, row: pd.Series, out: Path) -> pd.Series:
-    video_folder = ROOT / "results" / "videos" / row["video"]
-    video = load_sparse_video(video_folder / "sparse")
-    predictions = out / "predictions.npz"
-    predict_video(load_model(model_path), video, predictions, PredictionOptions(), device="cpu")
-    grid = load_sparse_grid(video_folder / "sparse")
-    true_depth, _ = load_truth_on_grid(ROOT / row["truth"], grid, video.frame_index)
-    table = dense_truth_evaluation(
-        row["video"],
-        load_predictions(predictions)["depth"],
-        video,
-        true_depth,
-        DenseTruthOptions(),
-        PredictionOptions(),
-    )
-    return table.groupby(["scaling", "metric"])["value"].mean()
+def validation_scores(model_path: Path, video_name: str, truth: str, out: Path) -> dict:
+    """SfM-based and dense-truth means of one validation video."""
+    folder = ROOT / "results" / "videos" / video_name / "sparse"
+    video = load_sparse_video(folder)
+    predictions = out / f"{video_name}_predictions.npz"
+    prediction = PredictionOptions()
+    predict_video(load_model(model_path), video, predictions, prediction, device="cpu")
+    depth = load_predictions(predictions)["depth"]
+    sfm = sfm_evaluation(video_name, depth, video, prediction)
+    sfm = sfm[sfm["scaling"] == "depth_scaling"].groupby("metric")["value"].mean()
+    scores = {"sfm_abs_rel": sfm["abs_rel"], "sfm_delta_1.25": sfm["delta_1.25"]}
+    if isinstance(truth, str) and truth:
+        true_depth, _ = load_truth_on_grid(
+            ROOT / truth, load_sparse_grid(folder), video.frame_index
+        )
+        dense = dense_truth_evaluation(
+            video_name, depth, video, true_depth, DenseTruthOptions(), prediction
+        )
+        dense = dense[dense["scaling"] == "median"].groupby("metric")["value"].mean()
+        scores |= {"dense_abs_rel": dense["abs_rel"], "dense_delta_1.25": dense["delta_1.25"]}
+    return {f"{video_name}_{key}": value for key, value in scores.items()}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", type=Path, default=ROOT / "config" / "config.yaml")
     parser.add_argument("--out", type=Path, required=True, help="folder for model and curves")
-    parser.add_argument("--set", action="append", default=[], help="training key=value")
+    parser.add_argument("--set", action="append", default=[], help="section.key=value")
+    parser.add_argument("--threads", type=int, default=2)
     arguments = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    torch.set_num_threads(1)
-    config = yaml.safe_load(arguments.config.read_text())
-    settings = config["training"] | {"num_workers": 0}
-    for item in arguments.set:
-        key, value = item.split("=", 1)
-        settings[key] = yaml.safe_load(value)
+    torch.set_num_threads(arguments.threads)
+    config = with_overrides(yaml.safe_load(arguments.config.read_text()), arguments.set)
+    options = TrainingOptions.from_config(config["training"])
     fold = first_fold(config)
     outputs = TrainingOutputs.in_folder(arguments.out)
-    train(
-        TrainingOptions.from_config(settings),
+    start = time.perf_counter()
+    curves = train(
+        options,
         ModelOptions.from_config(config["model"]),
         sparse_folders(fold.training),
         sparse_folders(fold.validation),
         outputs,
     )
-    curves = pd.read_csv(outputs.curves_csv)
-    print("val_loss by epoch:", " ".join(f"{value:.3f}" for value in curves["val_loss"]))
-    test_row = video_sheet(config).loc[fold.test[0]]
-    print(dense_truth_scores(outputs.model, test_row, arguments.out).round(4).to_string())
+    seconds = time.perf_counter() - start
+    row = {"set": " ".join(arguments.set) or "(config)", "train_s": round(seconds, 1)}
+    train_seconds = (options.pairs_per_epoch / curves["pairs_per_s"]).sum()
+    row["pairs_per_s"] = len(curves) * options.pairs_per_epoch / train_seconds
+    row["data_wait_share"] = curves["data_wait_share"].mean()
+    row["best_val_loss"] = curves["val_loss"].min()
+    sheet = video_sheet(config)
+    for name in fold.validation:
+        row |= validation_scores(outputs.model, name, sheet.loc[name, "truth"], arguments.out)
+    print(pd.DataFrame([row]).to_csv(sep="\t", index=False, float_format="%.4g"), end="")
 
 
 if __name__ == "__main__":

@@ -41,13 +41,14 @@ undistort:
 sfm:
   max_image_size: 960
   clahe_clip_limit: 2.0
-  peak_threshold: 0.004
+  peak_threshold: 0.002
   max_num_features: 4096
-  first_octave: -1
+  first_octave: 0
   mask_margin_px: 5
   overlap: 10
   quadratic_overlap: true
   min_num_matches: 15
+  mapper: global
   seed: 0
   deterministic: true
   attempts: 3

@@ -187,6 +187,8 @@ def test_quality_table_has_a_row_per_model_and_the_times(reconstruction):
     assert (quality.groupby("attempt").size() == quality.groupby("attempt")["models"].first()).all()
     assert quality["chosen"].sum() == 1
     assert (quality["sfm_s"] >= quality["features_s"] + quality["mapping_s"] - 1e-9).all()
+    split = quality["extraction_s"] + quality["matching_s"]
+    assert np.allclose(split, quality["features_s"]) and (quality["matching_s"] > 0).all()
 
 
 def test_figure_is_a_png_with_the_frames(reconstruction, tmp_path):
@@ -197,3 +199,28 @@ def test_figure_is_a_png_with_the_frames(reconstruction, tmp_path):
     image = Image.open(tmp_path / "f.png")
     assert image.format == "PNG" and image.size[0] > 1000
     assert np.asarray(image.convert("L")).std() > 10
+
+
+def test_global_mapper_registers_the_video_with_the_fixed_camera(reconstruction, tmp_path):
+    """``mapper: global`` (GLOMAP through pycolmap) on the same frames: every frame, K unchanged,
+    camera path within 1 % of the true path after a similarity."""
+    _, _, video, folder = reconstruction
+    quality = reconstruct(
+        folder.images,
+        folder.image_names(),
+        folder.mask_path,
+        folder.camera().K,
+        tmp_path / "sfm",
+        SfmOptions(mapper="global", attempts=1),
+    )
+    model = read_model(tmp_path / "sfm")
+    assert quality[quality["chosen"]].iloc[0]["registered"] == FRAMES
+    np.testing.assert_allclose(model.K, CAMERA.K, atol=1e-9)
+    true_centres = invert(video.cam_from_world[model.frame_index])[:, :3, 3]
+    centres = invert(model.cam_from_world)[:, :3, 3]
+    scale, rotation, translation = umeyama(centres, true_centres)
+    error = np.linalg.norm(centres @ rotation.T * scale + translation - true_centres, axis=1)
+    path = np.linalg.norm(np.diff(true_centres, axis=0), axis=1).sum()
+    assert np.sqrt(np.mean(error**2)) < 0.01 * path
+    with pytest.raises(ValueError, match="sfm.mapper"):
+        SfmOptions(mapper="hierarchical")

@@ -186,8 +186,8 @@ properties:
       peak_threshold:
         type: number
         exclusiveMinimum: 0
-        default: 0.004
-        description: SIFT peak threshold (COLMAP default 0.0067; 0.004 gives more features and avoided scale drift).
+        default: 0.002
+        description: SIFT peak threshold (COLMAP default 0.0067; lower finds more features on low-contrast tissue; docs/training-data.md).
       max_num_features:
         type: integer
         minimum: 100
@@ -196,8 +196,8 @@ properties:
       first_octave:
         type: integer
         minimum: -1
-        default: -1
-        description: First SIFT octave; -1 doubles the image first (finer features, slower), 0 does not.
+        default: 0
+        description: First SIFT octave; -1 doubles the image first (about twice the points, about three times the SfM time; docs/training-data.md), 0 does not.
       mask_margin_px:
         type: integer
         minimum: 0
@@ -217,6 +217,11 @@ properties:
         minimum: 5
         default: 15
         description: Fewest verified matches for a frame pair to enter mapping.
+      mapper:
+        type: string
+        enum: [incremental, global]
+        default: global
+        description: incremental is COLMAP's incremental mapper; global is GLOMAP's global mapper (rotation averaging, global positioning, one bundle adjustment), through pycolmap.global_mapping. The intrinsics stay fixed in both.
       seed:
         type: integer
         minimum: 0
@@ -495,7 +500,7 @@ properties:
         type: string
         enum: [auto, "off", bf16, fp16]
         default: auto
-        description: Mixed precision of the network (layers and losses stay float32). auto is bf16 on a CPU with native bf16 or a bf16 GPU, fp16 with gradient scaling on an older GPU, off otherwise.
+        description: Mixed precision of the network (layers and losses stay float32). auto is bf16 on a bf16 GPU, fp16 with gradient scaling on an older GPU, and on a CPU whichever of bf16 and float32 a timed forward and backward of the network at start finds faster (bf16 only when 1.1x faster; logged). off is float32.
       num_workers:
         type: integer
         minimum: 0

@@ -140,31 +140,39 @@ class ImlopResult:
 def closest_point_on_triangle(
     p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray
 ) -> np.ndarray:
-    """Closest points on triangles ``(a, b, c)`` to ``p``, all ``(..., 3)`` (Ericson 2005, 5.1.5).
+    """Closest points on triangles ``(a, b, c)`` to ``p``, all ``(M, 3)`` (Ericson 2005, 5.1.5).
 
-    Vectorised Voronoi-region test: vertex, edge or face region, the first that holds wins.
+    Vectorised Voronoi-region test (vertex, edge or face region, the first that holds wins) on
+    the barycentric weights ``(v, w)`` of ``b`` and ``c``; the point is ``a + v ab + w ac``.
     """
-    ab, ac, ap, bp, cp = b - a, c - a, p - a, p - b, p - c
-    d1, d2 = np.sum(ab * ap, -1), np.sum(ac * ap, -1)
-    d3, d4 = np.sum(ab * bp, -1), np.sum(ac * bp, -1)
-    d5, d6 = np.sum(ab * cp, -1), np.sum(ac * cp, -1)
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = _dot(ab, ap), _dot(ac, ap)
+    ab_ab, ab_ac, ac_ac = _dot(ab, ab), _dot(ab, ac), _dot(ac, ac)
+    d3, d4 = d1 - ab_ab, d2 - ab_ac  # ab . bp, ac . bp
+    d5, d6 = d1 - ab_ac, d2 - ac_ac  # ab . cp, ac . cp
     va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
     with np.errstate(divide="ignore", invalid="ignore"):
-        on_ab = a + (d1 / (d1 - d3))[..., None] * ab
-        on_ac = a + (d2 / (d2 - d6))[..., None] * ac
-        on_bc = b + ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[..., None] * (c - b)
+        on_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
         denominator = va + vb + vc
-        inside = a + (vb / denominator)[..., None] * ab + (vc / denominator)[..., None] * ac
-    regions = [
-        (d1 <= 0) & (d2 <= 0),
-        (d3 >= 0) & (d4 <= d3),
-        (vc <= 0) & (d1 >= 0) & (d3 <= 0),
-        (d6 >= 0) & (d5 <= d6),
-        (vb <= 0) & (d2 >= 0) & (d6 <= 0),
-        (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
-    ]
-    choices = [a, b, on_ab, c, on_ac, on_bc]
-    return np.select([r[..., None] for r in regions], choices, default=inside)
+        regions = [
+            (d1 <= 0) & (d2 <= 0),
+            (d3 >= 0) & (d4 <= d3),
+            (vc <= 0) & (d1 >= 0) & (d3 <= 0),
+            (d6 >= 0) & (d5 <= d6),
+            (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+            (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
+        ]
+        zero = np.zeros_like(d1)
+        v = np.select(
+            regions, [zero, 1.0, d1 / (d1 - d3), zero, zero, 1.0 - on_bc], vb / denominator
+        )
+        w = np.select(regions, [zero, zero, zero, 1.0, d2 / (d2 - d6), on_bc], vc / denominator)
+    return a + v[:, None] * ab + w[:, None] * ac
+
+
+def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Row-wise dot products of ``(M, 3)`` arrays."""
+    return np.einsum("ij,ij->i", x, y)
 
 
 class Surface:

@@ -160,12 +160,12 @@ def compute_losses(
     batch: dict[str, torch.Tensor],
     options: TrainingOptions,
     lambda_2: float,
+    dtype: torch.dtype | None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The batch's ``(loss, SFL, DCL)``, each a scalar: SFL and DCL averaged over the pairs and
-    ``loss = lambda_1 * SFL + lambda_2 * DCL`` (eq. 12)."""
-    device = batch["K"].device
-    dtype = resolve_autocast(options.autocast, device)
-    sfl, dcl = siamese(batch, autocast_context(device, dtype))
+    ``loss = lambda_1 * SFL + lambda_2 * DCL`` (eq. 12); the network runs in autocast ``dtype``
+    (None: float32)."""
+    sfl, dcl = siamese(batch, autocast_context(batch["K"].device, dtype))
     sfl, dcl = sfl.mean(), dcl.mean()
     return overall_loss(sfl, dcl, options.lambda_1, lambda_2), sfl, dcl
 
@@ -177,6 +177,7 @@ def process_batch(
     scaler: torch.amp.GradScaler,
     options: TrainingOptions,
     lambda_2: float,
+    dtype: torch.dtype | None,
 ) -> tuple[float, float, float] | None:
     """One optimizer step on a batch (on the model's device); returns (loss, SFL, DCL).
 
@@ -184,7 +185,7 @@ def process_batch(
     ``grad_clip_norm``, one SGD step. Returns None, without touching the weights or the
     optimizer's momentum, when the loss or the gradient norm is not finite.
     """
-    loss, sfl, dcl = compute_losses(siamese, batch, options, lambda_2)
+    loss, sfl, dcl = compute_losses(siamese, batch, options, lambda_2, dtype)
     optimizer.zero_grad(set_to_none=True)
     if not torch.isfinite(loss):
         return None
@@ -430,12 +431,13 @@ class Trainer:
     ) -> None:
         self.options, self.model_config, self.outputs = options, model_config, outputs
         self.device = resolve_device(options.device)
-        self.dtype = resolve_autocast(options.autocast, self.device)
+        train_set, val_set = pair_datasets(options, training_folders, validation_folders)
+        self.model = initial_model(model_config, options, self.device)
+        shape = (2 * options.batch_size, 3, train_set.videos[0].height, train_set.videos[0].width)
+        self.dtype = resolve_autocast(options.autocast, self.device, self.model, shape)
         log.info(
             "device %s, autocast %s, %d threads", self.device, self.dtype, torch.get_num_threads()
         )
-        train_set, val_set = pair_datasets(options, training_folders, validation_folders)
-        self.model = initial_model(model_config, options, self.device)
         self.siamese = SiameseLoss(self.model, options).train()
         self.optimizer, self.scheduler = make_optimizer(self.model, options)
         self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.dtype == torch.float16)
@@ -489,7 +491,7 @@ class Trainer:
             self.progress.batch_fetched()
             batch = _to(batch, self.device)
             step_losses = process_batch(
-                self.siamese, batch, self.optimizer, self.scaler, self.options, lambda_2
+                self.siamese, batch, self.optimizer, self.scaler, self.options, lambda_2, self.dtype
             )
             if step_losses is None:
                 losses.skipped += 1

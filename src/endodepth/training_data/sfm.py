@@ -68,6 +68,10 @@ COLMAP_PIXEL_OFFSET = 0.5
 """COLMAP pixel = OpenCV pixel + 0.5 (COLMAP's top-left pixel centre is at (0.5, 0.5))."""
 
 
+MAPPERS = ("incremental", "global")
+"""``mapper``: COLMAP's incremental mapper, or the global one (GLOMAP: rotation averaging and
+global positioning, then bundle adjustment)."""
+
 QUALITY_FAILURE_ACTIONS = ("warn", "stop")
 """``on_quality_failure``: go on with the problems in the quality table, or stop the job."""
 
@@ -84,12 +88,13 @@ class SfmOptions(StageOptions):
 
     max_image_size: int = 960
     clahe_clip_limit: float = 2.0
-    peak_threshold: float = 0.004
+    peak_threshold: float = 0.002
     max_num_features: int = 4096
-    first_octave: int = -1
+    first_octave: int = 0
     overlap: int = 10
     quadratic_overlap: bool = True
     min_num_matches: int = 15
+    mapper: str = "global"
     mask_margin_px: int = 5
     seed: int = 0
     deterministic: bool = True
@@ -102,6 +107,8 @@ class SfmOptions(StageOptions):
     on_quality_failure: str = "warn"
 
     def __post_init__(self) -> None:
+        if self.mapper not in MAPPERS:
+            raise ValueError(f"sfm.mapper is {self.mapper!r}; use one of {list(MAPPERS)}")
         if self.on_quality_failure not in QUALITY_FAILURE_ACTIONS:
             raise ValueError(
                 f"sfm.on_quality_failure is {self.on_quality_failure!r}; use one of "
@@ -187,7 +194,7 @@ def normalise_contrast(
             raise OSError(f"could not write {output_folder / name}")
 
 
-def _extract_and_match(
+def _extract(
     database: Path,
     image_folder: Path,
     image_names: list[str],
@@ -215,6 +222,9 @@ def _extract_and_match(
         extraction_options=extraction,
         device=pycolmap.Device.cpu,
     )
+
+
+def _match(database: Path, options: SfmOptions, threads: int) -> None:
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = threads
     pairing = pycolmap.SequentialPairingOptions()
@@ -243,6 +253,36 @@ def _mapping_options(options: SfmOptions, seed: int, threads: int):
     mapping.mapper.abs_pose_refine_extra_params = False
     mapping.extract_colors = False
     return mapping
+
+
+def _global_mapping_options(options: SfmOptions, seed: int, threads: int):
+    mapping = pycolmap.GlobalPipelineOptions()
+    mapping.num_threads = threads
+    mapping.random_seed = seed
+    mapping.min_num_matches = options.min_num_matches
+    mapper = mapping.mapper
+    mapper.num_threads = threads
+    mapper.random_seed = seed
+    for stage in (mapper.rotation_averaging, mapper.global_positioning, mapper.retriangulation):
+        stage.random_seed = seed
+    mapper.global_positioning.use_gpu = False
+    mapper.bundle_adjustment.refine_focal_length = False
+    mapper.bundle_adjustment.refine_principal_point = False
+    mapper.bundle_adjustment.refine_extra_params = False
+    return mapping
+
+
+def _map(
+    database: Path, image_folder: Path, work: Path, options: SfmOptions, seed: int, threads: int
+):
+    """The models of one mapping attempt: COLMAP's incremental mapper or GLOMAP's global one."""
+    if options.mapper == "global":
+        return pycolmap.global_mapping(
+            database, image_folder, work, options=_global_mapping_options(options, seed, threads)
+        )
+    return pycolmap.incremental_mapping(
+        database, image_folder, work, options=_mapping_options(options, seed, threads)
+    )
 
 
 def max_step_ratio(reconstruction: pycolmap.Reconstruction) -> float:
@@ -344,7 +384,8 @@ def reconstruct(
 
     Returns the quality table, one row per model of each attempt (``attempt, seed, model,
     models``, the figures of :func:`model_quality`, ``problems``, the wall seconds
-    ``features_s`` (features and matches), ``mapping_s`` (this attempt), ``sfm_s`` (all),
+    ``extraction_s`` (contrast normalisation and features), ``matching_s``, ``features_s``
+    (the two), ``mapping_s`` (this attempt), ``sfm_s`` (all),
     ``chosen``; an attempt without a model has one row with ``model`` -1). Raises
     :class:`SfmError` naming ``source`` when the chosen model registers fewer than
     ``fail_registered_fraction`` of the frames, or fails the checks with
@@ -371,17 +412,17 @@ def reconstruct(
             normalise_contrast(
                 Path(image_folder), image_names, options.clahe_clip_limit, feature_folder
             )
-        _extract_and_match(database, feature_folder, image_names, mask, K, options, threads)
+        _extract(database, feature_folder, image_names, mask, K, options, threads)
+        extraction_s = time.perf_counter() - start
+        _match(database, options, threads)
         features_s = time.perf_counter() - start
-        log.info("%s: features and matches in %.1f s", source, features_s)
+        matching_s = features_s - extraction_s
+        log.info("%s: features in %.1f s, matches in %.1f s", source, extraction_s, matching_s)
         for attempt in range(options.attempts):
             seed = options.seed + attempt
             start = time.perf_counter()
-            models = pycolmap.incremental_mapping(
-                database,
-                feature_folder,
-                Path(work) / f"attempt{attempt}",
-                options=_mapping_options(options, seed, threads),
+            models = _map(
+                database, feature_folder, Path(work) / f"attempt{attempt}", options, seed, threads
             )
             mapping_s = time.perf_counter() - start
             candidates = sorted(models.items()) or [(-1, pycolmap.Reconstruction())]
@@ -395,7 +436,8 @@ def reconstruct(
                 rows.append(
                     {"attempt": attempt, "seed": seed, "model": index, "models": len(models)}
                     | quality
-                    | {"problems": problems, "features_s": features_s, "mapping_s": mapping_s}
+                    | {"problems": problems, "extraction_s": extraction_s}
+                    | {"matching_s": matching_s, "features_s": features_s, "mapping_s": mapping_s}
                 )
                 log.info(
                     "%s: attempt %d (seed %d) in %.1f s, model %d of %d: %s; %s",

@@ -1,0 +1,131 @@
+"""Where a training step's seconds go: data, network forward, layers and losses, backward, step.
+
+    python bench/training_profile.py                           # fp32 and bf16, default config
+    python bench/training_profile.py --set model.first_channels=24 --set training.batch_size=16
+
+Builds the default fold's training step as :mod:`bench.training_step` does (the workflow's sparse
+folders when they exist, otherwise generated videos of the config's resolution), then times
+``--steps`` steps after ``--warmup`` per precision (``--precisions``, default ``fp32 bf16``) and
+prints one TSV row each: seconds per step split into ``data`` (the loader), ``network`` (the
+FC-DenseNet forward of both frames, measured by hooks on the model), ``losses`` (the rest of the
+forward: Depth Scaling, Flow from Depth, Depth Warping, SFL, DCL), ``backward`` and ``step``
+(clipping and SGD, `sgd`), with the whole step (`step_s`) and pairs/s. ``--set section.key=value`` (YAML values) overrides the config,
+e.g. to compare network sizes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import pandas as pd
+import torch
+import yaml
+from training_step import fold_videos
+
+from endodepth.learning.device import autocast_context
+from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
+from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
+from endodepth.learning.training import SiameseLoss, TrainingOptions, make_optimizer
+
+ROOT = Path(__file__).resolve().parents[1]
+PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
+
+
+def with_overrides(config: dict, settings: list[str]) -> dict:
+    """``config`` with each ``section.key=value`` (YAML value) set."""
+    for setting in settings:
+        name, _, value = setting.partition("=")
+        section, _, key = name.partition(".")
+        if section not in config or not key:
+            raise SystemExit(f"--set {setting}: expected section.key=value with a config section")
+        config[section][key] = yaml.safe_load(value)
+    return config
+
+
+class NetworkTimer:
+    """Forward hooks on the network that add up the seconds spent inside it."""
+
+    def __init__(self, model: torch.nn.Module) -> None:
+        self.seconds = 0.0
+        self._start = 0.0
+        model.register_forward_pre_hook(self._enter)
+        model.register_forward_hook(self._leave)
+
+    def _enter(self, *_) -> None:
+        self._start = time.perf_counter()
+
+    def _leave(self, *_) -> None:
+        self.seconds += time.perf_counter() - self._start
+
+
+def profile(config: dict, precision: str, steps: int, warmup: int) -> dict:
+    options = TrainingOptions.from_config(config["training"])
+    model_options = ModelOptions.from_config(config["model"])
+    videos, source = fold_videos(config)
+    dataset = PairDataset(
+        videos, options.frame_interval, options.min_points, options.seed, options.augment
+    )
+    torch.manual_seed(options.seed)
+    model = FCDenseNet(model_options)
+    if options.channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    siamese = SiameseLoss(model, options).train()
+    optimizer, _ = make_optimizer(model, options)
+    timer = NetworkTimer(model)
+    loader = make_loader(
+        dataset, EpochSampler((steps + warmup) * options.batch_size), options.batch_size,
+        options.num_workers, False,
+    )  # fmt: skip
+    autocast = autocast_context(torch.device("cpu"), PRECISIONS[precision])
+    totals = dict.fromkeys(["data", "network", "losses", "backward", "sgd"], 0.0)
+    batches = iter(loader)
+    for index in range(steps + warmup):
+        timer.seconds = 0.0
+        t0 = time.perf_counter()
+        batch = next(batches)
+        t1 = time.perf_counter()
+        sfl, dcl = siamese(batch, autocast)
+        loss = options.lambda_1 * sfl.mean() + options.lambda_2_after * dcl.mean()
+        t2 = time.perf_counter()
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        t3 = time.perf_counter()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), options.grad_clip_norm)
+        optimizer.step()
+        t4 = time.perf_counter()
+        if index >= warmup:
+            totals["data"] += t1 - t0
+            totals["network"] += timer.seconds
+            totals["losses"] += t2 - t1 - timer.seconds
+            totals["backward"] += t3 - t2
+            totals["sgd"] += t4 - t3
+    seconds = sum(totals.values())
+    return (
+        {"precision": precision, "data": source, "threads": torch.get_num_threads()}
+        | {"parameters": parameter_count(model), "batch_size": options.batch_size}
+        | {f"{name}_s": value / steps for name, value in totals.items()}
+        | {"step_s": seconds / steps, "pairs_per_s": steps * options.batch_size / seconds}
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--config", type=Path, default=ROOT / "config" / "config.yaml")
+    parser.add_argument("--set", action="append", default=[], help="section.key=value")
+    parser.add_argument(
+        "--precisions", nargs="+", choices=sorted(PRECISIONS), default=["fp32", "bf16"]
+    )
+    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--warmup", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    config = with_overrides(yaml.safe_load(args.config.read_text()), args.set)
+    rows = [profile(config, precision, args.steps, args.warmup) for precision in args.precisions]
+    print(pd.DataFrame(rows).to_csv(sep="\t", index=False, float_format="%.4g"), end="")
+
+
+if __name__ == "__main__":
+    main()
