@@ -43,7 +43,7 @@ sfm:
   clahe_clip_limit: 2.0
   peak_threshold: 0.002
   max_num_features: 4096
-  first_octave: 0
+  first_octave: 0  # the embedded frames' rendered texture; keep -1 (the default) for real tissue
   mask_margin_px: 5
   overlap: 10
   quadratic_overlap: true

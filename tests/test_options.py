@@ -59,7 +59,8 @@ OPTIONS = {
 # eval.csv, passed as is to the evaluate rule.
 PLAIN_KEYS = {"evaluation.method"}
 # Where the default configuration (2-core CPU) deliberately departs from the defaults (the
-# paper's values): a smaller network and a shorter training; see the comments in config.yaml.
+# paper's values): a smaller network and a shorter training, and SIFT without doubling the
+# richly textured embedded frames; see the comments in config.yaml.
 CONFIG_OVERRIDES = {
     "model.first_channels": 32,
     "model.down_layers": [2, 2, 2, 2, 2],
@@ -72,6 +73,7 @@ CONFIG_OVERRIDES = {
     "training.lambda_2_switch_epoch": 3,
     "training.lr_half_cycle_steps": 40,
     "training.grad_clip_norm": 1.0,
+    "sfm.first_octave": 0,
 }
 # The paper-scale configuration: paper resolution and more data-loader workers on a GPU.
 PAPER_OVERRIDES = {

@@ -47,6 +47,7 @@ def workdir(tmp_path_factory) -> Path:
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
     config["folds"] = {"test": ["r1"], "validation": ["r2"]}
     config["undistort"]["processing_width"] = WIDTH
+    config["sfm"]["first_octave"] = -1  # real tissue (README, step 2)
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
     result = snakemake(root, "results/videos/real/sparse_stats.tsv")
     assert result.returncode == 0, result.stderr[-3000:]

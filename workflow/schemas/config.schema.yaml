@@ -196,8 +196,8 @@ properties:
       first_octave:
         type: integer
         minimum: -1
-        default: 0
-        description: First SIFT octave; -1 doubles the image first (about twice the points, about three times the SfM time; docs/training-data.md), 0 does not.
+        default: -1
+        description: First SIFT octave; -1 doubles the image first, 0 does not. On real sinus frames at octave 0 SIFT found a quarter of the features (537 against 2110 per frame; at 480 px 119 against 451), so -1 is the default; config.yaml sets 0 for the richly textured embedded synthetic frames (625-705 per frame at octave 0), where it is three times faster (docs/training-data.md).
       mask_margin_px:
         type: integer
         minimum: 0

@@ -90,7 +90,7 @@ class SfmOptions(StageOptions):
     clahe_clip_limit: float = 2.0
     peak_threshold: float = 0.002
     max_num_features: int = 4096
-    first_octave: int = 0
+    first_octave: int = -1
     overlap: int = 10
     quadratic_overlap: bool = True
     min_num_matches: int = 15
