@@ -3,8 +3,9 @@ Preprocessing").
 
 SIFT features inside the field-of-view mask (optionally on frames downscaled to
 ``max_image_size`` and contrast-normalised by CLAHE on the lightness channel), sequential
-matching, incremental mapping with one PINHOLE camera fixed to the calibration (no refinement of
-focal length, principal point or extra parameters). COLMAP puts pixel centres at +0.5, the library at 0 (OpenCV): the conversion happens
+matching, then global (GLOMAP, the default) or incremental mapping (``mapper``) with one PINHOLE
+camera fixed to the calibration (no refinement of focal length, principal point or extra
+parameters). COLMAP puts pixel centres at +0.5, the library at 0 (OpenCV): the conversion happens
 only here, in :func:`colmap_camera_params` and :func:`read_model`.
 
 Monocular forward motion occasionally drifts in scale. A drifted model shows as a higher mean
@@ -187,11 +188,17 @@ def normalise_contrast(
         lab = cv2.cvtColor(image, cv2.COLOR_BGR2LAB)
         lab[..., 0] = clahe.apply(lab[..., 0])
         if not cv2.imwrite(
-            str(output_folder / name),
-            cv2.cvtColor(lab, cv2.COLOR_LAB2BGR),
-            [cv2.IMWRITE_JPEG_QUALITY, 100],
+            str(output_folder / name), cv2.cvtColor(lab, cv2.COLOR_LAB2BGR), _write_params(name)
         ):
             raise OSError(f"could not write {output_folder / name}")
+
+
+def _write_params(name: str) -> list[int]:
+    """OpenCV write parameters of a contrast-normalised frame: JPEG at quality 100, PNG (lossless)
+    with fast compression."""
+    if Path(name).suffix.lower() in (".jpg", ".jpeg"):
+        return [cv2.IMWRITE_JPEG_QUALITY, 100]
+    return [cv2.IMWRITE_PNG_COMPRESSION, 1]
 
 
 def _extract(
