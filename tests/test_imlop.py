@@ -173,3 +173,20 @@ def test_scale_and_translation_stay_inside_their_bounds(scene):
     assert 0.9 - 1e-9 <= result.scale / initial.scale <= 1.1 + 1e-9
     assert moved <= 2.0 + 1e-9
     assert result.scale_bound_active and result.translation_bound_active
+
+
+def test_first_minimum_per_run_matches_a_sort_per_key():
+    """The candidate search keeps, per point (a run of equal keys), the first lowest cost."""
+    from endodepth.evaluation.imlop import _first_minimum_per_run
+
+    rng = np.random.default_rng(3)
+    keys = np.sort(rng.integers(0, 50, 400))
+    values = rng.integers(0, 5, 400).astype(float)  # many ties
+    values[rng.random(400) < 0.1] = np.nan
+    values[keys == keys[0]] = np.nan  # a run of NaN only
+    expected = []
+    for key in np.unique(keys):
+        indices = np.flatnonzero(keys == key)
+        finite = indices[~np.isnan(values[indices])]
+        expected.append(finite[np.argmin(values[finite])] if len(finite) else indices[0])
+    np.testing.assert_array_equal(_first_minimum_per_run(keys, values), expected)

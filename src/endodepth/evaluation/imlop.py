@@ -170,6 +170,17 @@ def closest_point_on_triangle(
     return a + v[:, None] * ab + w[:, None] * ac
 
 
+def _first_minimum_per_run(keys: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Index of the first smallest of ``values`` in each run of equal ``keys`` (sorted ascending,
+    as ``np.nonzero`` gives rows), NaN ignored unless a run holds nothing else."""
+    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    minima = np.fmin.reduceat(values, starts)
+    run = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(keys)]))
+    at_minimum = np.flatnonzero((values == minima[run]) | np.isnan(minima[run]))
+    runs = run[at_minimum]
+    return at_minimum[np.r_[True, runs[1:] != runs[:-1]]]
+
+
 def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Row-wise dot products of ``(M, 3)`` arrays."""
     return np.einsum("ij,ij->i", x, y)
@@ -262,8 +273,7 @@ class Surface:
         cost = self._match_cost(
             points[rows], normals[rows], candidate_points, candidates, sigma2, kappa
         )
-        order = np.lexsort((cost, rows))
-        first = order[np.r_[True, rows[order][1:] != rows[order][:-1]]]
+        first = _first_minimum_per_run(rows, cost)
         better = first[cost[first] < best[rows[first]]]
         closest[rows[better]] = candidate_points[better]
         triangle_ids[rows[better]] = candidates[better]
