@@ -80,14 +80,19 @@ def test_pose_convention_by_reprojection(reconstruction):
     assert np.median(np.linalg.norm(uv_inverted - keypoints, axis=1)) > 10.0
 
 
-def test_trajectory_matches_the_truth_after_a_similarity(reconstruction):
-    model, _, video, _ = reconstruction
+def path_error_percent(model, video) -> float:
+    """Camera-centre RMSE of ``model`` after a similarity fit to the true path, % of its length."""
     true_centres = invert(video.cam_from_world[model.frame_index])[:, :3, 3]
     centres = invert(model.cam_from_world)[:, :3, 3]
     scale, rotation, translation = umeyama(centres, true_centres)
     error = np.linalg.norm(centres @ rotation.T * scale + translation - true_centres, axis=1)
     path = np.linalg.norm(np.diff(true_centres, axis=0), axis=1).sum()
-    assert np.sqrt(np.mean(error**2)) < 0.01 * path
+    return 100 * np.sqrt(np.mean(error**2)) / path
+
+
+def test_trajectory_matches_the_truth_after_a_similarity(reconstruction):
+    model, _, video, _ = reconstruction
+    assert path_error_percent(model, video) < 1.0
 
 
 def test_observation_table_is_tidy(reconstruction):
@@ -201,9 +206,9 @@ def test_figure_is_a_png_with_the_frames(reconstruction, tmp_path):
     assert np.asarray(image.convert("L")).std() > 10
 
 
-def test_global_mapper_registers_the_video_with_the_fixed_camera(reconstruction, tmp_path):
-    """``mapper: global`` (GLOMAP through pycolmap) on the same frames: every frame, K unchanged,
-    camera path within 1 % of the true path after a similarity."""
+def test_incremental_mapper_registers_the_video_with_the_fixed_camera(reconstruction, tmp_path):
+    """``mapper: incremental`` (COLMAP's, the default being the global one that the fixture
+    ran) on the same frames: every frame, K unchanged, path within 1 % of the true path."""
     _, _, video, folder = reconstruction
     quality = reconstruct(
         folder.images,
@@ -211,16 +216,11 @@ def test_global_mapper_registers_the_video_with_the_fixed_camera(reconstruction,
         folder.mask_path,
         folder.camera().K,
         tmp_path / "sfm",
-        SfmOptions(mapper="global", attempts=1),
+        SfmOptions(mapper="incremental", attempts=1),
     )
     model = read_model(tmp_path / "sfm")
     assert quality[quality["chosen"]].iloc[0]["registered"] == FRAMES
     np.testing.assert_allclose(model.K, CAMERA.K, atol=1e-9)
-    true_centres = invert(video.cam_from_world[model.frame_index])[:, :3, 3]
-    centres = invert(model.cam_from_world)[:, :3, 3]
-    scale, rotation, translation = umeyama(centres, true_centres)
-    error = np.linalg.norm(centres @ rotation.T * scale + translation - true_centres, axis=1)
-    path = np.linalg.norm(np.diff(true_centres, axis=0), axis=1).sum()
-    assert np.sqrt(np.mean(error**2)) < 0.01 * path
+    assert path_error_percent(model, video) < 1.0
     with pytest.raises(ValueError, match="sfm.mapper"):
         SfmOptions(mapper="hierarchical")
