@@ -8,6 +8,7 @@ import math
 
 import pytest
 import torch
+from test_model import SMALL
 
 from endodepth.learning import device as device_module
 from endodepth.learning.device import (
@@ -17,11 +18,7 @@ from endodepth.learning.device import (
     resolve_autocast,
     resolve_device,
 )
-from endodepth.learning.model import FCDenseNet, ModelOptions
-
-SMALL = ModelOptions(
-    first_channels=8, growth=4, down_layers=(1, 1), bottleneck_layers=1, up_layers=(1, 1)
-)
+from endodepth.learning.model import FCDenseNet
 
 
 def test_named_device_and_auto() -> None:

@@ -33,16 +33,21 @@ def reconstruction(tmp_path_factory):
     video = render_terrain(FRAMES, seed=7)
     write_undistorted(root / "undistorted", enumerate(video.frames), LENS, fov_mask(CAMERA), 3)
     folder = read_undistorted(root / "undistorted")
-    quality = reconstruct(
+    quality = reconstruct_folder(folder, root / "sfm", SfmOptions(attempts=2), threads=2)
+    return read_model(root / "sfm"), quality, video, folder
+
+
+def reconstruct_folder(folder, output, options: SfmOptions, threads: int = 1) -> pd.DataFrame:
+    """:func:`reconstruct` of every frame of an undistorted folder with its camera and mask."""
+    return reconstruct(
         folder.images,
         folder.image_names(),
         folder.mask_path,
         folder.camera().K,
-        root / "sfm",
-        SfmOptions(attempts=2),
-        threads=2,
+        output,
+        options,
+        threads=threads,
     )
-    return read_model(root / "sfm"), quality, video, folder
 
 
 def test_colmap_pixel_centres_are_shifted_by_half_a_pixel():
@@ -210,13 +215,8 @@ def test_incremental_mapper_registers_the_video_with_the_fixed_camera(reconstruc
     """``mapper: incremental`` (COLMAP's, the default being the global one that the fixture
     ran) on the same frames: every frame, K unchanged, path within 1 % of the true path."""
     _, _, video, folder = reconstruction
-    quality = reconstruct(
-        folder.images,
-        folder.image_names(),
-        folder.mask_path,
-        folder.camera().K,
-        tmp_path / "sfm",
-        SfmOptions(mapper="incremental", attempts=1),
+    quality = reconstruct_folder(
+        folder, tmp_path / "sfm", SfmOptions(mapper="incremental", attempts=1)
     )
     model = read_model(tmp_path / "sfm")
     assert quality[quality["chosen"]].iloc[0]["registered"] == FRAMES
