@@ -1,5 +1,6 @@
 # Self-supervised dense depth estimation for monocular endoscopy (Liu et al., IEEE TMI 2019).
 # Main job: snakemake --cores 2 results/fold_patient4/eval.csv
+# The paper's studies (every fold, every method): snakemake --cores 2 study
 
 from snakemake.utils import min_version
 
@@ -23,6 +24,7 @@ include: "workflow/rules/inference.smk"
 include: "workflow/rules/evaluate.smk"
 include: "workflow/rules/fusion.smk"
 include: "workflow/rules/report.smk"
+include: "workflow/rules/study.smk"
 
 
 rule all:

@@ -26,8 +26,9 @@ from training_step import fold_videos
 
 from endodepth.learning.device import autocast_context
 from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
+from endodepth.learning.objectives import SiameseLoss
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
-from endodepth.learning.training import SiameseLoss, TrainingOptions, make_optimizer
+from endodepth.learning.training import TrainingOptions, make_optimizer
 
 ROOT = Path(__file__).resolve().parents[1]
 PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
@@ -72,7 +73,7 @@ def profile(config: dict, precision: str, steps: int, warmup: int) -> dict:
     if options.channels_last:
         model = model.to(memory_format=torch.channels_last)
     siamese = SiameseLoss(model, options).train()
-    optimizer, _ = make_optimizer(model, options)
+    optimizer, _ = make_optimizer(siamese, options)
     timer = NetworkTimer(model)
     loader = make_loader(
         dataset, EpochSampler((steps + warmup) * options.batch_size), options.batch_size,

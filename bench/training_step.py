@@ -3,6 +3,7 @@
     python bench/training_step.py                      # default and paper config
     python bench/training_step.py --configs config/config.yaml --steps 20
     python bench/training_step.py --configs config/config.yaml --autocast off   # force float32
+    python bench/training_step.py --configs config/config.yaml --method photometric-ssim
 
 For each config it builds the fold's training data loader (DataLoader workers as configured),
 the network, layers, losses and optimizer exactly as training does, runs ``--warmup`` steps,
@@ -27,13 +28,9 @@ from fold import first_fold, sparse_folders
 
 from endodepth.learning.device import resolve_autocast, resolve_device
 from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
+from endodepth.learning.objectives import make_objective
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
-from endodepth.learning.training import (
-    SiameseLoss,
-    TrainingOptions,
-    make_optimizer,
-    process_batch,
-)
+from endodepth.learning.training import TrainingOptions, make_optimizer, process_batch
 from endodepth.synthetic.surface_scene import make_video, surface_mesh
 from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video
 
@@ -56,23 +53,32 @@ def fold_videos(config: dict) -> tuple[list[SparseVideo], str]:
     return videos, f"generated {height}x{width}"
 
 
-def benchmark(config_path: Path, steps: int, warmup: int, autocast: str | None = None) -> dict:
+def benchmark(
+    config_path: Path, steps: int, warmup: int, autocast: str | None = None, method: str = "sfl+dcl"
+) -> dict:
     config = yaml.safe_load(config_path.read_text())
+    for section, keys in config.get("methods", {}).get(method, {}).items():
+        config[section] |= keys
     if autocast:
         config["training"]["autocast"] = autocast
     options = TrainingOptions.from_config(config["training"])
     model_config = ModelOptions.from_config(config["model"])
     videos, source = fold_videos(config)
     dataset = PairDataset(
-        videos, options.frame_interval, options.min_points, options.seed, options.augment
+        videos,
+        options.frame_interval,
+        options.min_points,
+        options.seed,
+        options.augment,
+        targets=options.objective == "photometric",
     )
     device = resolve_device(options.device)
     torch.manual_seed(options.seed)
     model = FCDenseNet(model_config).to(device)
     if options.channels_last:
         model = model.to(memory_format=torch.channels_last)
-    siamese = SiameseLoss(model, options).train()
-    optimizer, scheduler = make_optimizer(model, options)
+    objective = make_objective(model, options).to(device).train()
+    optimizer, scheduler = make_optimizer(objective, options)
     shape = (2 * options.batch_size, 3, videos[0].height, videos[0].width)
     dtype = resolve_autocast(options.autocast, device, model, shape)
     scaler = torch.amp.GradScaler(device.type, enabled=dtype == torch.float16)
@@ -87,7 +93,7 @@ def benchmark(config_path: Path, steps: int, warmup: int, autocast: str | None =
         batch = next(batches)
         fetched = time.perf_counter()
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-        process_batch(siamese, batch, optimizer, scaler, options, options.lambda_2_before, dtype)
+        process_batch(objective, batch, optimizer, scaler, options, objective.weights(0), dtype)
         scheduler.step()
         if device.type == "cuda":
             torch.cuda.synchronize()
@@ -97,6 +103,7 @@ def benchmark(config_path: Path, steps: int, warmup: int, autocast: str | None =
     total = sum(step_times)
     return {
         "config": str(config_path.relative_to(ROOT)),
+        "method": method,
         "data": source,
         "device": str(device),
         "autocast": str(dtype).removeprefix("torch.") if dtype else "off",
@@ -126,6 +133,7 @@ def main() -> None:
     parser.add_argument(
         "--autocast", choices=["auto", "off", "bf16"], help="instead of the config's autocast"
     )
+    parser.add_argument("--method", default="sfl+dcl", help="a method of the config's `methods`")
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     torch.set_num_threads(args.threads)
@@ -133,7 +141,7 @@ def main() -> None:
     for path in args.configs:
         path = path.resolve()
         steps = args.paper_steps if path.name == "paper.yaml" else args.steps
-        rows.append(benchmark(path, steps, args.warmup, args.autocast))
+        rows.append(benchmark(path, steps, args.warmup, args.autocast, args.method))
         print(pd.DataFrame(rows[-1:]).to_csv(sep="\t", index=False, header=len(rows) == 1), end="")
     slow = [row["config"] for row in rows if row["data_wait_share"] >= 0.1]
     if slow:

@@ -3,10 +3,13 @@
     python bench/training_variants.py --out /tmp/variants/base
     python bench/training_variants.py --out /tmp/variants/e20 --set training.epochs=20
     python bench/training_variants.py --out /tmp/variants/c24 --set model.first_channels=24
+    python bench/training_variants.py --out /tmp/variants/ssim --method photometric-ssim \
+        --set training.lr_max=3.0e-4
 
 Runs ``endodepth.learning.training.train`` on the sparse data of the config's first fold (the
 workflow's ``results/videos/{video}/sparse`` folders, so run it after the sparse_data stage),
-with each ``--set section.key=value`` (sections ``training`` and ``model``, YAML values), on
+the training and model sections of ``--method`` (a key of the config's ``methods``), with each
+``--set section.key=value`` (sections ``training`` and ``model``, YAML values), on
 ``--threads`` torch threads. Then predicts the fold's **validation** videos and prints one TSV
 row: the options set, the wall time and pairs/s of training, the best epoch's validation loss,
 and the validation videos' SfM-based (depth scaling, eq. 6) and dense-truth (median scaling)
@@ -69,10 +72,14 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True, help="folder for model and curves")
     parser.add_argument("--set", action="append", default=[], help="section.key=value")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--method", default="sfl+dcl", help="a method of the config's `methods`")
     arguments = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     torch.set_num_threads(arguments.threads)
-    config = with_overrides(yaml.safe_load(arguments.config.read_text()), arguments.set)
+    config = yaml.safe_load(arguments.config.read_text())
+    for section, keys in config.get("methods", {})[arguments.method].items():
+        config[section] |= keys
+    config = with_overrides(config, arguments.set)
     options = TrainingOptions.from_config(config["training"])
     fold = first_fold(config)
     outputs = TrainingOutputs.in_folder(arguments.out)
@@ -85,7 +92,11 @@ def main() -> None:
         outputs,
     )
     seconds = time.perf_counter() - start
-    row = {"set": " ".join(arguments.set) or "(config)", "train_s": round(seconds, 1)}
+    row = {
+        "method": arguments.method,
+        "set": " ".join(arguments.set) or "(config)",
+        "train_s": round(seconds, 1),
+    }
     train_seconds = (options.pairs_per_epoch / curves["pairs_per_s"]).sum()
     row["pairs_per_s"] = len(curves) * options.pairs_per_epoch / train_seconds
     row["data_wait_share"] = curves["data_wait_share"].mean()

@@ -91,6 +91,7 @@ model:
 # Sized to train within ~8 minutes on 2 CPU cores (paper values: config/paper.yaml).
 training:
   seed: 0
+  objective: sparse_flow
   device: auto
   epochs: 30
   pairs_per_epoch: 256
@@ -107,6 +108,11 @@ training:
   depth_scaling_epsilon: 1.0e-8
   depth_scaling_min_relative_depth: null
   warp_mask_threshold: 0.9
+  ssim_weight: 0.85
+  auto_mask: false
+  smoothness: edge_aware
+  smoothness_weight: 1.0e-3
+  optimizer: sgd
   lr_min: 1.0e-4
   lr_max: 1.0e-3
   lr_half_cycle_steps: 40
@@ -117,8 +123,37 @@ training:
   num_workers: 1
   log_every_s: 30
 
+# The methods of the paper's studies (docs/training.md, "Methods"): each replaces these keys of
+# `training` and `model`, with the same number of pairs and epochs. sfl+dcl (the paper's) writes results/fold_{p}/,
+# any other results/fold_{p}/{method}/. The photometric baselines train with Adam and predict
+# a sigmoid disparity, as their authors did.
+methods:
+  sfl+dcl: {}
+  sfl:
+    training: {lambda_2_before: 0.0, lambda_2_after: 0.0}
+  photometric-l1:
+    training:
+      objective: photometric
+      ssim_weight: 0.0
+      smoothness: second_order
+      optimizer: adam
+    model: {output: disparity}
+  photometric-ssim:
+    training:
+      objective: photometric
+      ssim_weight: 0.85
+      smoothness: edge_aware
+      optimizer: adam
+    model: {output: disparity}
+
+# `snakemake --cores 2 study`: every fold, every method (results/study/).
+study:
+  folds: [patient1, patient2, patient3, patient4, patient5]
+  methods: [sfl+dcl, sfl, photometric-l1, photometric-ssim]
+  figure_fold: patient4
+  scaling: depth_scaling
+
 evaluation:
-  method: sfl+dcl
   prediction:
     batch_size: 8
     epsilon: 1.0e-8

@@ -48,6 +48,13 @@ def test_output_shape_and_activation() -> None:
     assert depth.shape == (2, 1, 32, 48)
     assert (depth < 0).any()
     torch.testing.assert_close(absolute(image), depth.abs())
+    disparity = FCDenseNet(ModelOptions(**{**SMALL.to_dict(), "output": "disparity"})).eval()
+    disparity.load_state_dict(linear.state_dict())
+    expected = 1.0 / (0.01 + 9.99 * torch.sigmoid(depth))
+    torch.testing.assert_close(disparity(image), expected)
+    torch.nn.init.constant_(disparity.final_conv.bias, 1e3)
+    torch.nn.init.zeros_(disparity.final_conv.weight)
+    assert disparity(image).min() == pytest.approx(0.1, rel=1e-4)
 
 
 def test_rejects_sizes_the_network_cannot_halve() -> None:

@@ -55,9 +55,9 @@ OPTIONS = {
         ImlopOptions,
     ]
 }
-# Keys with a default that belong to no stage's options: the label of the configuration in
-# eval.csv, passed as is to the evaluate rule.
-PLAIN_KEYS = {"evaluation.method"}
+# Keys with a default that belong to no stage's options: how the study's Table I scales the
+# predictions, passed as is to the study rule.
+PLAIN_KEYS = {"study.scaling"}
 # Where the default configuration (2-core CPU) deliberately departs from the defaults (the
 # paper's values): a smaller network and a shorter training, and SIFT without doubling the
 # richly textured embedded frames; see the comments in config.yaml.

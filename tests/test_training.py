@@ -143,3 +143,24 @@ def test_non_finite_loss_skips_the_step(folders, tmp_path) -> None:
     for name, value in initial.items():
         if "running" not in name and "num_batches" not in name:
             assert torch.equal(value, trained[name]), name
+
+
+PHOTOMETRIC = OPTIONS.__class__(
+    **{**OPTIONS.__dict__, "objective": "photometric", "optimizer": "adam", "auto_mask": True}
+)
+
+
+def test_photometric_training_resumes_with_its_pose_network(folders, tmp_path) -> None:
+    history = run(folders, tmp_path / "full", PHOTOMETRIC)
+    assert np.isfinite(history[["val_loss", "val_photometric", "val_smoothness"]]).all().all()
+    assert "val_sfl" not in history
+    short = PHOTOMETRIC.__class__(**{**PHOTOMETRIC.__dict__, "epochs": 1})
+    run(folders, tmp_path / "resumed", short)
+    (tmp_path / "resumed" / "model.pt").unlink()
+    run(folders, tmp_path / "resumed", PHOTOMETRIC)
+    full = torch.load(tmp_path / "full" / "checkpoints" / "last.pt", weights_only=True)
+    resumed = torch.load(tmp_path / "resumed" / "checkpoints" / "last.pt", weights_only=True)
+    assert any(name.startswith("pose.") for name in full["objective"])
+    assert_same_weights(full["objective"], resumed["objective"])
+    model = load_model(tmp_path / "full" / "model.pt")  # the depth network alone
+    assert model(torch.zeros(1, 3, 32, 40)).shape == (1, 1, 32, 40)

@@ -1,8 +1,9 @@
 """End-to-end: the whole chain on a tiny synthetic config, from `synthesize` to `report`.
 
 Real components throughout (Open3D rendering, OpenCV calibration, pycolmap SfM, torch training,
-IMLOP registration). Checks eval.csv's contract, that a second run has nothing to do, and that a
-changed evaluation parameter reruns only the evaluation it belongs to.
+IMLOP registration). Checks eval.csv's contract, that a second run has nothing to do, that a
+changed evaluation parameter reruns only the evaluation it belongs to, and the study of two
+methods on the fold (a third method added reruns only its own jobs).
 """
 
 import re
@@ -29,6 +30,8 @@ def tiny_config() -> dict:
     config["training"] |= {"epochs": 2, "pairs_per_epoch": 16, "validation_pairs": 8}
     config["training"] |= {"lambda_2_switch_epoch": 1, "num_workers": 1}
     config["evaluation"]["ct"]["n_points"] = 500
+    config["study"] = {"folds": ["p3"], "methods": ["sfl+dcl", "photometric-ssim"]}
+    config["study"] |= {"figure_fold": "p3", "scaling": "depth_scaling"}
     return config
 
 
@@ -113,3 +116,47 @@ def test_changed_evaluation_parameter_reruns_only_that_evaluation(workdir):
     dry = snakemake(workdir, *targets, "-n", "--configfile", str(changed))
     assert dry.returncode == 0, dry.stderr[-2000:]
     assert scheduled_jobs(dry) == {"evaluate_ct", "evaluate", "report"}
+
+
+def test_study_of_two_methods_trains_only_the_new_method_and_adds_a_third_alone(workdir):
+    dry = snakemake(workdir, "-n", "study")
+    assert dry.returncode == 0, dry.stderr[-2000:]
+    jobs = {"train", "predict", "evaluate_sfm", "evaluate_dense_truth", "evaluate_ct", "evaluate"}
+    assert scheduled_jobs(dry) == jobs | {"study"}
+    assert dry.stdout.count("rule train:") == 1  # the paper's method was trained by the fixture
+    result = snakemake(workdir, "study")
+    assert result.returncode == 0, result.stderr[-4000:]
+    study = workdir / "results/study"
+    table = pd.read_csv(study / "table_1.csv")
+    assert set(table["method"]) == {"sfl+dcl", "photometric-ssim"}
+    assert table["sfm_abs_rel"].notna().all()
+    wilcoxon = pd.read_csv(study / "wilcoxon.csv")
+    assert {"method_a", "method_b", "p_value", "ci_low", "ci_high"} <= set(wilcoxon)
+    for name in ["fig_4a_ct_per_patient.png", "fig_4b_ct_per_method.png", "fig_3_qualitative.png"]:
+        assert (study / name).stat().st_size > 1000
+    curves = pd.read_csv(workdir / "results/fold_p3/photometric-ssim/training_curves.csv")
+    assert {"val_photometric", "val_smoothness"} <= set(curves)
+    again = snakemake(workdir, "-n", "study")
+    assert "Nothing to be done" in again.stdout + again.stderr
+
+    config = yaml.safe_load((workdir / "config/config.yaml").read_text())
+    config["study"]["methods"].append("sfl")
+    added = workdir / "config/added.yaml"
+    added.write_text(yaml.safe_dump(config))
+    dry = snakemake(workdir, "-n", "study", "--configfile", str(added))
+    assert dry.returncode == 0, dry.stderr[-2000:]
+    assert scheduled_jobs(dry) == jobs | {"study"}
+    trained = re.findall(r"output: (results/fold_p3\S*)/model.pt", dry.stdout)
+    assert trained == ["results/fold_p3/sfl"]
+
+
+def test_an_unknown_study_method_is_named_with_the_known_ones(workdir):
+    config = yaml.safe_load((workdir / "config/config.yaml").read_text())
+    config["study"]["methods"] = ["sfl+dcl", "monodepth"]
+    wrong = workdir / "config/wrong.yaml"
+    wrong.write_text(yaml.safe_dump(config))
+    dry = snakemake(workdir, "-n", "study", "--configfile", str(wrong))
+    assert dry.returncode != 0
+    output = dry.stdout + dry.stderr
+    assert "config study.methods: ['monodepth'] not defined" in output
+    assert "photometric-l1" in output

@@ -1,7 +1,9 @@
 # Sheet loading, checks, wildcard constraints and input functions shared by all rules.
 
-from pathlib import Path
+import re
+from pathlib import Path, PurePosixPath
 
+import jsonschema
 import yaml
 from snakemake.logging import logger
 from snakemake.persistence import ParamsChange
@@ -135,9 +137,54 @@ def warn_test_videos_without_ct(sheet, folds):
                 )
 
 
+DEFAULT_METHOD = "sfl+dcl"
+"""The paper's method: its outputs keep the paths without a method, results/fold_{patient}/."""
+
+
+def method_section(method, section):
+    """Config ``section`` (training or model) with the keys that ``method`` replaces."""
+    return config[section] | config["methods"][method].get(section, {})
+
+
 def check_stage_options():
-    """Build every options class checked beyond the schema, so a bad value stops the run now."""
-    TrainingOptions.from_config(config["training"])
+    """Build every options class checked beyond the schema, so a bad value stops the run now;
+    each method's training and model sections too (the model's against its schema section)."""
+    model_schema = sheet_schema("config.schema.yaml")["properties"]["model"]
+    for method in config["methods"]:
+        try:
+            TrainingOptions.from_config(method_section(method, "training"))
+            jsonschema.validate(method_section(method, "model"), model_schema)
+        except ValueError as error:
+            raise ValueError(f"config methods.{method}: {error}") from None
+        except jsonschema.ValidationError as error:
+            raise ValueError(f"config methods.{method}.model: {error.message}") from None
+
+
+def check_study(sheet):
+    """The study's methods are defined in ``methods`` and its folds are patients of the sheet."""
+    study = config.get("study")
+    if study is None:
+        return
+    known = sorted(config["methods"])
+    unknown = sorted(set(study.get("methods", [])) - set(known))
+    if unknown:
+        raise ValueError(
+            f"config study.methods: {unknown} not defined; known methods (config `methods`): "
+            f"{known}"
+        )
+    patients = set(sheet["patient"])
+    folds = study.get("folds", [])
+    wrong = sorted(set(folds) - patients)
+    if wrong:
+        raise ValueError(
+            f"config study.folds: patients {wrong} are not in the video sheet {config['videos']} "
+            f"(known: {sorted(patients)})"
+        )
+    if study.get("figure_fold") not in folds:
+        raise ValueError(
+            f"config study.figure_fold: {study.get('figure_fold')!r} is not one of study.folds "
+            f"{folds}"
+        )
 
 
 cameras = load_camera_sheet(config["cameras"])
@@ -146,9 +193,25 @@ check_folds(videos, config["folds"])
 check_ct_columns(videos, config["videos"])
 warn_test_videos_without_ct(videos, config["folds"])
 check_stage_options()
+check_study(videos)
+
+
+def method_dir(method):
+    """The method's part of a fold's paths (the ``{method}`` wildcard): empty for the paper's
+    method, else a slash and the method's name (results/fold_patient4/sfl/...)."""
+    return "" if method == DEFAULT_METHOD else str(PurePosixPath("/", method))
+
+
+def method_of(wildcards):
+    """The method named by the ``{method}`` wildcard."""
+    return wildcards.method.removeprefix("/") or DEFAULT_METHOD
+
+
+OTHER_METHODS = [re.escape(m) for m in config["methods"] if m != DEFAULT_METHOD]
 
 
 wildcard_constraints:
+    method=f"(?:/(?:{'|'.join(OTHER_METHODS)}))?" if OTHER_METHODS else "",
     video="|".join(videos.index),
     camera="|".join(cameras.index),
     patient="|".join(videos["patient"].unique()),
@@ -227,7 +290,7 @@ def fold_evaluations(wildcards):
     """Per-video evaluation tables of a fold: SfM always, dense truth and CT where available."""
     tables = []
     for video in fold_of(wildcards.patient).test:
-        prefix = f"results/fold_{wildcards.patient}/eval/{video}"
+        prefix = f"results/fold_{wildcards.patient}{wildcards.method}/eval/{video}"
         tables.append(f"{prefix}.sfm.parquet")
         if has(video, "truth"):
             tables.append(f"{prefix}.dense_truth.parquet")
@@ -306,4 +369,56 @@ def report_inputs(wildcards):
             inputs[f"ct_surface_{p}"] = videos.loc[video, "ct_surface"]
         if has(video, "truth"):
             inputs[f"truth_{p}"] = videos.loc[video, "truth"]
+    return inputs
+
+
+def study_section(key=None):
+    """The config's optional ``study`` section (or its ``key``), read when the rule runs."""
+    if "study" not in config:
+        raise ValueError(
+            "config: the rule `study` needs a `study` section (folds, methods, figure_fold; "
+            "see config/config.yaml)"
+        )
+    return config["study"] if key is None else config["study"][key]
+
+
+def study_param(key):
+    """Params function: ``study.<key>`` of the config."""
+
+    def value(wildcards):
+        return study_section(key)
+
+    return value
+
+
+def study_inputs(wildcards):
+    """Per-frame tables of every configured (fold, method); the paper method's eval.csv and
+    training curves per fold (Fig. 4a); the figure fold's first test video per method (Fig. 3).
+    """
+    study = study_section()
+    folds, methods, patient = study["folds"], study["methods"], study["figure_fold"]
+    paper = methods[0]
+    video = qualitative_video(patient)
+    inputs = {
+        "per_frame": [
+            f"results/fold_{p}{method_dir(m)}/eval_per_frame.parquet"
+            for p in folds
+            for m in methods
+        ],
+        "summaries": [f"results/fold_{p}{method_dir(paper)}/eval.csv" for p in folds],
+        "curves": [
+            f"results/fold_{p}{method_dir(paper)}/training_curves.csv" for p in folds
+        ],
+        "predictions": [
+            f"results/fold_{patient}{method_dir(m)}/predictions/{video}.npz"
+            for m in methods
+        ],
+        "sparse": f"results/videos/{video}/sparse",
+    }
+    if has(video, "ct_surface") and has(video, "landmarks"):
+        inputs["ct_clouds"] = [
+            f"results/fold_{patient}{method_dir(m)}/eval/{video}.ct_clouds.npz"
+            for m in methods
+        ]
+        inputs["ct_surface"] = videos.loc[video, "ct_surface"]
     return inputs

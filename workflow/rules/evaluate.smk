@@ -3,14 +3,14 @@
 
 rule evaluate_sfm:
     input:
-        predictions="results/fold_{patient}/predictions/{video}.npz",
+        predictions="results/fold_{patient}{method}/predictions/{video}.npz",
         sparse="results/videos/{video}/sparse",
     output:
-        "results/fold_{patient}/eval/{video}.sfm.parquet",
+        "results/fold_{patient}{method}/eval/{video}.sfm.parquet",
     log:
-        "logs/evaluate_sfm/{patient}/{video}.log",
+        "logs/evaluate_sfm/{patient}{method}/{video}.log",
     benchmark:
-        "benchmarks/evaluate_sfm/{patient}/{video}.tsv"
+        "benchmarks/evaluate_sfm/{patient}{method}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
@@ -25,15 +25,15 @@ rule evaluate_sfm:
 
 rule evaluate_dense_truth:
     input:
-        predictions="results/fold_{patient}/predictions/{video}.npz",
+        predictions="results/fold_{patient}{method}/predictions/{video}.npz",
         sparse="results/videos/{video}/sparse",
         truth=sheet_file("truth"),
     output:
-        "results/fold_{patient}/eval/{video}.dense_truth.parquet",
+        "results/fold_{patient}{method}/eval/{video}.dense_truth.parquet",
     log:
-        "logs/evaluate_dense_truth/{patient}/{video}.log",
+        "logs/evaluate_dense_truth/{patient}{method}/{video}.log",
     benchmark:
-        "benchmarks/evaluate_dense_truth/{patient}/{video}.tsv"
+        "benchmarks/evaluate_dense_truth/{patient}{method}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
@@ -49,18 +49,18 @@ rule evaluate_dense_truth:
 
 rule evaluate_ct:
     input:
-        predictions="results/fold_{patient}/predictions/{video}.npz",
+        predictions="results/fold_{patient}{method}/predictions/{video}.npz",
         sparse="results/videos/{video}/sparse",
         ct_surface=sheet_file("ct_surface"),
         landmarks=sheet_file("landmarks"),
         truth=optional_truth,
     output:
-        table="results/fold_{patient}/eval/{video}.ct.parquet",
-        clouds="results/fold_{patient}/eval/{video}.ct_clouds.npz",
+        table="results/fold_{patient}{method}/eval/{video}.ct.parquet",
+        clouds="results/fold_{patient}{method}/eval/{video}.ct_clouds.npz",
     log:
-        "logs/evaluate_ct/{patient}/{video}.log",
+        "logs/evaluate_ct/{patient}{method}/{video}.log",
     benchmark:
-        "benchmarks/evaluate_ct/{patient}/{video}.tsv"
+        "benchmarks/evaluate_ct/{patient}{method}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
@@ -78,12 +78,12 @@ rule evaluate:
     input:
         fold_evaluations,
     output:
-        summary="results/fold_{patient}/eval.csv",
-        per_frame="results/fold_{patient}/eval_per_frame.parquet",
+        summary="results/fold_{patient}{method}/eval.csv",
+        per_frame="results/fold_{patient}{method}/eval_per_frame.parquet",
     log:
-        "logs/evaluate/{patient}.log",
+        "logs/evaluate/{patient}{method}.log",
     benchmark:
-        "benchmarks/evaluate/{patient}.tsv"
+        "benchmarks/evaluate/{patient}{method}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
@@ -91,6 +91,6 @@ rule evaluate:
         mem_mb=1000,
         runtime=5,
     params:
-        method=config["evaluation"]["method"],
+        method=method_of,
     script:
         "../scripts/evaluate.py"

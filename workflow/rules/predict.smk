@@ -3,14 +3,14 @@
 
 rule predict:
     input:
-        model="results/fold_{patient}/model.pt",
+        model="results/fold_{patient}{method}/model.pt",
         sparse="results/videos/{video}/sparse",
     output:
-        "results/fold_{patient}/predictions/{video}.npz",
+        "results/fold_{patient}{method}/predictions/{video}.npz",
     log:
-        "logs/predict/{patient}/{video}.log",
+        "logs/predict/{patient}{method}/{video}.log",
     benchmark:
-        "benchmarks/predict/{patient}/{video}.tsv"
+        "benchmarks/predict/{patient}{method}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 2
@@ -26,14 +26,14 @@ rule predict:
 
 rule point_clouds:
     input:
-        predictions="results/fold_{patient}/predictions/{video}.npz",
+        predictions="results/fold_{patient}{method}/predictions/{video}.npz",
         sparse="results/videos/{video}/sparse",
     output:
-        directory("results/fold_{patient}/point_clouds/{video}"),
+        directory("results/fold_{patient}{method}/point_clouds/{video}"),
     log:
-        "logs/point_clouds/{patient}/{video}.log",
+        "logs/point_clouds/{patient}{method}/{video}.log",
     benchmark:
-        "benchmarks/point_clouds/{patient}/{video}.tsv"
+        "benchmarks/point_clouds/{patient}{method}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1

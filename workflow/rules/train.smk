@@ -1,5 +1,6 @@
-# Siamese training of the depth network per fold (paper, "Network Architecture" and
-# "Experiment Setup"). The resumable checkpoint results/fold_{patient}/checkpoints/last.pt is
+# Training of the depth network per fold and method (paper, "Network Architecture" and
+# "Experiment Setup"). The {method} wildcard is empty for the paper's method (sfl+dcl) and a
+# slash and the name for the others of config `methods` (common.smk, method_dir). The resumable checkpoint checkpoints/last.pt beside model.pt is
 # not declared, so that Snakemake keeps it when a job fails; rerunning resumes from it.
 
 
@@ -8,13 +9,13 @@ rule train:
         training=fold_training_sparse,
         validation=fold_validation_sparse,
     output:
-        model="results/fold_{patient}/model.pt",
-        curves_csv="results/fold_{patient}/training_curves.csv",
-        curves_png="results/fold_{patient}/training_curves.png",
+        model="results/fold_{patient}{method}/model.pt",
+        curves_csv="results/fold_{patient}{method}/training_curves.csv",
+        curves_png="results/fold_{patient}{method}/training_curves.png",
     log:
-        "logs/train/{patient}.log",
+        "logs/train/{patient}{method}.log",
     benchmark:
-        "benchmarks/train/{patient}.tsv"
+        "benchmarks/train/{patient}{method}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 2
@@ -23,7 +24,7 @@ rule train:
         runtime=60,
         gpu=0 if config["training"].get("device", "auto") == "cpu" else 1,
     params:
-        model=config["model"],
-        training=config["training"],
+        model=lambda wildcards: method_section(method_of(wildcards), "model"),
+        training=lambda wildcards: method_section(method_of(wildcards), "training"),
     script:
         "../scripts/train.py"

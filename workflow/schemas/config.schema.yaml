@@ -372,9 +372,9 @@ properties:
         description: Layers of each dense block of the up path (as many blocks as down_layers).
       output:
         type: string
-        enum: [linear, abs]
+        enum: [linear, abs, disparity]
         default: linear
-        description: Final activation, linear (paper) or abs (authors' code).
+        description: Final activation, linear (paper), abs (authors' code) or disparity (the photometric baselines' sigmoid disparity, depth 1 / (0.01 + 9.99 sigmoid(x)), as monodepth2's 0.1 to 100).
   training:
     type: object
     additionalProperties: false
@@ -384,6 +384,11 @@ properties:
         type: integer
         default: 0
         description: Seed of the weights, the pair sampling and the augmentation; a fixed seed gives the same weights on a CPU.
+      objective:
+        type: string
+        enum: [sparse_flow, photometric]
+        default: sparse_flow
+        description: What training minimises. sparse_flow is the paper's SFL + DCL (eq. 12); photometric the baselines' photometric warping loss with a pose network and the smoothness loss (src/endodepth/learning/objectives.py, docs/training.md "Methods").
       device:
         type: string
         default: auto
@@ -466,6 +471,31 @@ properties:
         maximum: 1
         default: 0.9
         description: A warped pixel is valid (W_{j,k}) when the bilinearly sampled field-of-view mask of the other frame is at least this (authors' code, 0.9).
+      ssim_weight:
+        type: number
+        minimum: 0
+        maximum: 1
+        default: 0.85
+        description: Photometric objective only. Weight alpha of the SSIM term in alpha (1 - SSIM) / 2 + (1 - alpha) L1 (Yin et al. 2018 and monodepth2, 0.85); 0 is Zhou et al.'s L1.
+      auto_mask:
+        type: boolean
+        default: false
+        description: Photometric objective only. monodepth2's auto-masking, pixels where the unwarped source frame matches the target better than the warped one are left out.
+      smoothness:
+        type: string
+        enum: [edge_aware, second_order]
+        default: edge_aware
+        description: Photometric objective only. Smoothness of the mean-normalised disparity, first derivatives weighted by the image edges (Yin et al., monodepth2) or second derivatives (Zhou et al.).
+      smoothness_weight:
+        type: number
+        minimum: 0
+        default: 1.0e-3
+        description: Photometric objective only. Weight of the smoothness term (monodepth2, 1e-3).
+      optimizer:
+        type: string
+        enum: [sgd, adam]
+        default: sgd
+        description: SGD with momentum (the paper) or Adam (how the photometric baselines were trained), both with the triangular cyclic learning rate.
       lr_min:
         type: number
         exclusiveMinimum: 0
@@ -511,16 +541,56 @@ properties:
         exclusiveMinimum: 0
         default: 30
         description: Seconds between progress lines (pairs/s, data wait share, ETA) in the log.
+  methods:
+    type: object
+    description: >
+      The study's methods (docs/training.md, "Methods"), each named by its key and given as the
+      keys of the training and model sections it replaces. sfl+dcl, the paper's method, must be
+      one of them; its outputs are results/fold_{patient}/..., any other method's
+      results/fold_{patient}/{method}/...
+    required: [sfl+dcl]
+    default: {sfl+dcl: {}}
+    propertyNames:
+      pattern: "^[a-z0-9][a-z0-9+_-]*$"
+    additionalProperties:
+      type: object
+      additionalProperties: false
+      properties:
+        training:
+          type: object
+          description: Keys of the training section this method replaces.
+        model:
+          type: object
+          description: Keys of the model section this method replaces.
+  study:
+    type: object
+    additionalProperties: false
+    description: The paper's studies across folds and methods (rule `study`, results/study/).
+    properties:
+      folds:
+        type: array
+        items: {type: string}
+        minItems: 1
+        description: Test patients of the cross-patient study (Fig. 4a); each gives a fold.
+      methods:
+        type: array
+        items: {type: string}
+        minItems: 1
+        description: Methods compared (Table I, Fig. 4b), keys of `methods`.
+      figure_fold:
+        type: string
+        description: The fold of Fig. 4b and Fig. 3 (per-method CT residuals, qualitative figure).
+      scaling:
+        type: string
+        enum: [depth_scaling, median]
+        default: depth_scaling
+        description: How Table I scales each prediction to the SfM points before the errors.
   evaluation:
     type: object
     additionalProperties: false
     description: Prediction and evaluation (rules `predict`, `evaluate_*`, `evaluate`, `fuse`, `fusion`). Each rule gets only its sub-section, so a changed key reruns only that rule and what follows.
-    required: [method, prediction, dense_truth, ct, fusion]
+    required: [prediction, dense_truth, ct, fusion]
     properties:
-      method:
-        type: string
-        default: sfl+dcl
-        description: Label of this configuration in the `method` column of eval.csv (e.g. sfl+dcl, sfl-only).
       prediction:
         type: object
         additionalProperties: false

@@ -2,7 +2,8 @@
 
 A fully convolutional DenseNet (Jegou et al., "The One Hundred Layers Tiramisu", 2017) with the
 paper's changes: one output channel, a linear final activation (``abs`` as in the authors' code is
-an option) and transition up by nearest-neighbour x2 upsampling followed by a 3x3 convolution
+an option, and ``disparity``, the photometric baselines' sigmoid disparity: depth
+``1 / (0.01 + 9.99 sigmoid(x))``, between 0.1 and 100 as in monodepth2) and transition up by nearest-neighbour x2 upsampling followed by a 3x3 convolution
 instead of a transposed convolution. The default configuration is the authors' "FC-DenseNet57":
 five down and five up dense blocks of four BN-ReLU-Conv3x3 layers, a four-layer bottleneck,
 growth rate 12, a first convolution of 48 channels, no dropout (about 1.37 M parameters).
@@ -34,6 +35,10 @@ __all__ = [
 ]
 
 
+OUTPUTS = ("linear", "abs", "disparity")
+MIN_DISPARITY, MAX_DISPARITY = 0.01, 10.0  # depth 100 to 0.1 (monodepth2's range)
+
+
 def size_divisor(down_blocks: int) -> int:
     """Height and width of an FC-DenseNet input must be multiples of this: each of the
     ``down_blocks`` transitions down halves the grid."""
@@ -51,7 +56,7 @@ class ModelOptions(StageOptions):
     down_layers: tuple[int, ...] = (4, 4, 4, 4, 4)
     bottleneck_layers: int = 4
     up_layers: tuple[int, ...] = field(default=(4, 4, 4, 4, 4))
-    output: Literal["linear", "abs"] = "linear"
+    output: Literal["linear", "abs", "disparity"] = "linear"
 
     def __post_init__(self) -> None:
         if len(self.down_layers) != len(self.up_layers):
@@ -59,8 +64,8 @@ class ModelOptions(StageOptions):
                 f"model: down_layers {list(self.down_layers)} and up_layers "
                 f"{list(self.up_layers)} need the same number of blocks"
             )
-        if self.output not in ("linear", "abs"):
-            raise ValueError(f"model: output must be 'linear' or 'abs', got {self.output!r}")
+        if self.output not in OUTPUTS:
+            raise ValueError(f"model: output must be one of {OUTPUTS}, got {self.output!r}")
 
     def to_dict(self) -> dict:
         """Plain dict (lists, str, int) that ``torch.load(weights_only=True)`` accepts."""
@@ -187,7 +192,11 @@ class FCDenseNet(nn.Module):
         for transition, block in zip(self.transitions_up, self.up_blocks, strict=True):
             x = block(torch.cat([transition(x), skips.pop()], dim=1))
         depth = self.final_conv(x)
-        return depth.abs() if self.config.output == "abs" else depth
+        if self.config.output == "abs":
+            return depth.abs()
+        if self.config.output == "disparity":
+            return 1.0 / (MIN_DISPARITY + (MAX_DISPARITY - MIN_DISPARITY) * torch.sigmoid(depth))
+        return depth
 
 
 def parameter_count(model: nn.Module) -> int:

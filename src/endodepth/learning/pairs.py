@@ -17,6 +17,8 @@ The tensors of one pair (float32; B is added by the DataLoader)::
     fov_mask                      (1, H, W)  1 inside the field of view
     K                             (3, 3)     intrinsics
     T_k_from_j, T_j_from_k        (4, 4)     relative poses
+    target_j, target_k            (3, H, W)  with ``targets``: the frames not augmented, in
+                                             [-1, 1] (what a photometric loss compares)
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ class PairDataset(Dataset):
         seed: base seed of the sampling and augmentation.
         augment: apply the photometric augmentation to each frame independently.
         names: one name per video for error messages (e.g. its folder).
+        targets: also give each frame as recorded (``target_j``, ``target_k``).
     """
 
     def __init__(
@@ -56,6 +59,7 @@ class PairDataset(Dataset):
         seed: int = 0,
         augment: bool = False,
         names: Sequence[str] | None = None,
+        targets: bool = False,
     ) -> None:
         names = list(names) if names is not None else [f"video {i}" for i in range(len(videos))]
         if not videos:
@@ -73,6 +77,7 @@ class PairDataset(Dataset):
         self.interval = (int(lo), int(hi))
         self.seed = int(seed)
         self.augment = augment
+        self.targets = targets
         self.pipeline = photometric_augmentation() if augment else None
         self.anchors, self.partners = self._eligible(min_points)
         if not self.anchors:
@@ -134,6 +139,9 @@ class PairDataset(Dataset):
         }
         sample["image_j"] = self._image(video, j, int(seeds[0]))
         sample["image_k"] = self._image(video, k, int(seeds[1]))
+        if self.targets:
+            sample["target_j"] = to_network_input(np.asarray(video.images[j])[None])[0]
+            sample["target_k"] = to_network_input(np.asarray(video.images[k])[None])[0]
         return sample
 
 

@@ -2,9 +2,10 @@
 
 Read top to bottom as :func:`train` -> :meth:`Trainer.run_epoch` -> :func:`process_batch` ->
 :func:`compute_losses`, then :meth:`Trainer.log_epoch` and :meth:`Trainer.save`: pairs of frames
--> the shared network predicts both depths -> Depth Scaling -> Flow from Depth and Depth Warping
--> SFL + DCL (eq. 12) -> SGD with momentum, a triangular cyclic learning rate and gradient
-clipping. A non-finite loss or gradient skips the step. After each epoch: validation loss on the
+-> the shared network predicts both depths -> the objective (the paper's: Depth Scaling -> Flow
+from Depth and Depth Warping -> SFL + DCL, eq. 12; or a photometric baseline's,
+:mod:`endodepth.learning.objectives`) -> SGD with momentum (or Adam), a triangular cyclic
+learning rate and gradient clipping. A non-finite loss or gradient skips the step. After each epoch: validation loss on the
 validation subjects, the running best (``checkpoints/best.pt``), the resumable checkpoint
 (``checkpoints/last.pt``, with the curves so far). The declared outputs (``model.pt``, a copy
 of ``best.pt``, and the curves) are written once, at the end: while training runs they do not
@@ -15,7 +16,6 @@ Every option is a field of :class:`TrainingOptions` (config section ``training:`
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
 import re
@@ -32,25 +32,17 @@ import torch
 
 from endodepth.atomic import atomic_path
 from endodepth.learning.device import autocast_context, resolve_autocast, resolve_device
-from endodepth.learning.layers import DepthScaling, DepthWarping, FlowFromDepth, backproject_depth
-from endodepth.learning.losses import (
-    DepthConsistencyLoss,
-    LambdaSchedule,
-    SparseFlowLoss,
-    overall_loss,
-)
 from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
+from endodepth.learning.objectives import Objective, make_objective
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
 from endodepth.learning.training_options import TrainingOptions
 from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video
 
 __all__ = [
-    "SiameseLoss",
     "Trainer",
     "TrainingOptions",
     "TrainingOutputs",
     "compute_losses",
-    "lambda_schedule",
     "make_optimizer",
     "plot_curves",
     "process_batch",
@@ -61,16 +53,6 @@ log = logging.getLogger(__name__)
 
 # Options that may change between a run and its resumption (they do not alter past epochs).
 RESUMABLE_CHANGES = {"epochs", "num_workers", "log_every_s"}
-
-
-def lambda_schedule(options: TrainingOptions) -> LambdaSchedule:
-    """The loss weights of eq. 12 over the epochs, from ``options``."""
-    return LambdaSchedule(
-        options.lambda_1,
-        options.lambda_2_before,
-        options.lambda_2_after,
-        options.lambda_2_switch_epoch,
-    )
 
 
 @dataclass(frozen=True)
@@ -99,113 +81,62 @@ class TrainingOutputs:
         )
 
 
-class SiameseLoss(torch.nn.Module):
-    """The two-branch network with its layers and losses: a batch of pairs -> losses ``(B,)``.
-
-    Both frames go through the one network (shared weights) in one batch of ``2B``; the layers
-    and losses run in float32 whatever the network's autocast precision.
-    """
-
-    def __init__(self, model: FCDenseNet, options: TrainingOptions) -> None:
-        super().__init__()
-        self.model = model
-        self.scaling = DepthScaling(
-            options.depth_scaling_epsilon, options.depth_scaling_min_relative_depth
-        )
-        self.flow = FlowFromDepth()
-        self.warping = DepthWarping(options.warp_mask_threshold)
-        self.flow_loss = SparseFlowLoss(options.depth_scaling_epsilon)
-        self.consistency_loss = DepthConsistencyLoss(
-            options.consistency, options.depth_scaling_epsilon
-        )
-
-    def forward(
-        self, batch: dict[str, torch.Tensor], autocast: contextlib.AbstractContextManager
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Returns ``(flow_loss, consistency_loss)``, each ``(B,)``."""
-        images = torch.cat([batch["image_j"], batch["image_k"]])
-        if self.model.first_conv.weight.is_contiguous(memory_format=torch.channels_last):
-            images = images.contiguous(memory_format=torch.channels_last)
-        with autocast:
-            depth = self.model(images)
-        depth_j, depth_k = depth.float().contiguous().chunk(2)
-        K = batch["K"]
-        T_k_from_j, T_j_from_k = batch["T_k_from_j"], batch["T_j_from_k"]
-        depth_j = self.scaling(depth_j, batch["sparse_depth_j"], batch["soft_mask_j"])
-        depth_k = self.scaling(depth_k, batch["sparse_depth_k"], batch["soft_mask_k"])
-        sfl = self.flow_loss(
-            self.flow(depth_j, K, T_k_from_j),
-            self.flow(depth_k, K, T_j_from_k),
-            batch["sparse_flow_jk"],
-            batch["sparse_flow_kj"],
-            batch["flow_mask_jk"],
-            batch["flow_mask_kj"],
-        )
-        mask = batch["fov_mask"]
-        _, warped_kj, valid_jk = self.warping(depth_j, depth_k, mask, K, T_k_from_j)
-        _, warped_jk, valid_kj = self.warping(depth_k, depth_j, mask, K, T_j_from_k)
-        dcl = self.consistency_loss(
-            backproject_depth(depth_j, K),
-            warped_kj,
-            valid_jk,
-            backproject_depth(depth_k, K),
-            warped_jk,
-            valid_kj,
-        )
-        return sfl, dcl
-
-
 def compute_losses(
-    siamese: SiameseLoss,
+    objective: Objective,
     batch: dict[str, torch.Tensor],
-    options: TrainingOptions,
-    lambda_2: float,
+    weights: tuple[float, float],
     dtype: torch.dtype | None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The batch's ``(loss, SFL, DCL)``, each a scalar: SFL and DCL averaged over the pairs and
-    ``loss = lambda_1 * SFL + lambda_2 * DCL`` (eq. 12); the network runs in autocast ``dtype``
-    (None: float32)."""
-    sfl, dcl = siamese(batch, autocast_context(batch["K"].device, dtype))
-    sfl, dcl = sfl.mean(), dcl.mean()
-    return overall_loss(sfl, dcl, options.lambda_1, lambda_2), sfl, dcl
+    """The batch's ``(loss, a, b)``, each a scalar: the objective's two terms averaged over the
+    pairs and ``loss = w_1 a + w_2 b`` (for the paper's objective eq. 12: ``lambda_1 SFL +
+    lambda_2 DCL``); the network runs in autocast ``dtype`` (None: float32)."""
+    a, b = objective(batch, autocast_context(batch["K"].device, dtype))
+    a, b = a.mean(), b.mean()
+    return weights[0] * a + weights[1] * b, a, b
 
 
 def process_batch(
-    siamese: SiameseLoss,
+    objective: Objective,
     batch: dict[str, torch.Tensor],
     optimizer: torch.optim.Optimizer,
     scaler: torch.amp.GradScaler,
     options: TrainingOptions,
-    lambda_2: float,
+    weights: tuple[float, float],
     dtype: torch.dtype | None,
 ) -> tuple[float, float, float] | None:
-    """One optimizer step on a batch (on the model's device); returns (loss, SFL, DCL).
+    """One optimizer step on a batch (on the model's device); returns (loss, a, b).
 
     Backward (through the GradScaler, a no-op unless fp16), gradients clipped to
     ``grad_clip_norm``, one SGD step. Returns None, without touching the weights or the
     optimizer's momentum, when the loss or the gradient norm is not finite.
     """
-    loss, sfl, dcl = compute_losses(siamese, batch, options, lambda_2, dtype)
+    loss, a, b = compute_losses(objective, batch, weights, dtype)
     optimizer.zero_grad(set_to_none=True)
     if not torch.isfinite(loss):
         return None
     scaler.scale(loss).backward()
     scaler.unscale_(optimizer)
-    norm = torch.nn.utils.clip_grad_norm_(siamese.model.parameters(), options.grad_clip_norm)
+    norm = torch.nn.utils.clip_grad_norm_(objective.parameters(), options.grad_clip_norm)
     if not torch.isfinite(norm):
         optimizer.zero_grad(set_to_none=True)
         scaler.update()
         return None
     scaler.step(optimizer)
     scaler.update()
-    return loss.item(), sfl.item(), dcl.item()
+    return loss.item(), a.item(), b.item()
 
 
 def make_optimizer(
-    model: FCDenseNet, options: TrainingOptions
-) -> tuple[torch.optim.SGD, torch.optim.lr_scheduler.CyclicLR]:
-    """SGD with momentum and the triangular cyclic learning rate (paper, "Experiment Setup")."""
-    optimizer = torch.optim.SGD(model.parameters(), lr=options.lr_min, momentum=options.momentum)
+    module: torch.nn.Module, options: TrainingOptions
+) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.CyclicLR]:
+    """SGD with momentum (paper, "Experiment Setup") or Adam (``optimizer: adam``, as the
+    photometric baselines were trained), with the triangular cyclic learning rate."""
+    if options.optimizer == "adam":
+        optimizer = torch.optim.Adam(module.parameters(), lr=options.lr_min)
+    else:
+        optimizer = torch.optim.SGD(
+            module.parameters(), lr=options.lr_min, momentum=options.momentum
+        )
     scheduler = torch.optim.lr_scheduler.CyclicLR(
         optimizer,
         base_lr=options.lr_min,
@@ -268,6 +199,7 @@ def pair_datasets(
         options.seed,
         options.augment,
         names=[str(f) for f in training_folders],
+        targets=options.objective == "photometric",
     )
     val_set = PairDataset(
         _load_videos(validation_folders),
@@ -276,6 +208,7 @@ def pair_datasets(
         options.seed + 1,
         augment=False,
         names=[str(f) for f in validation_folders],
+        targets=options.objective == "photometric",
     )
     log.info(
         "%d training anchor frames in %d videos, %d validation anchor frames in %d videos",
@@ -301,46 +234,61 @@ def initial_model(
 
 
 def validate(
-    siamese: SiameseLoss,
+    objective: Objective,
     loader: torch.utils.data.DataLoader,
     device: torch.device,
     dtype: torch.dtype | None,
-    schedule: LambdaSchedule,
 ) -> dict[str, float]:
-    """Mean validation losses (eval-mode BN, no augmentation).
+    """Mean validation losses (eval-mode BN, no augmentation): ``val_loss`` and ``val_<term>``.
 
-    ``val_loss`` weighs the DCL with ``lambda_2_after`` in every epoch so that epochs before and
-    after the lambda_2 switch compare; the epoch's own weight is used for training only.
+    ``val_loss`` weighs the terms with ``objective.validation_weights()`` in every epoch (for
+    eq. 12 the DCL with ``lambda_2_after``) so that epochs before and after the lambda_2
+    switch compare; the epoch's own weights are used for training only.
     """
-    siamese.eval()
+    objective.eval()
     totals = np.zeros(2)
     count = 0
     with torch.no_grad():
         for batch in loader:
-            sfl, dcl = siamese(_to(batch, device), autocast_context(device, dtype))
-            finite = torch.isfinite(sfl) & torch.isfinite(dcl)
-            totals += [sfl[finite].sum().item(), dcl[finite].sum().item()]
+            a, b = objective(_to(batch, device), autocast_context(device, dtype))
+            finite = torch.isfinite(a) & torch.isfinite(b)
+            totals += [a[finite].sum().item(), b[finite].sum().item()]
             count += int(finite.sum())
-    siamese.train()
-    sfl, dcl = totals / max(count, 1) if count else (math.nan, math.nan)
-    loss = overall_loss(sfl, dcl, schedule.lambda_1, schedule.lambda_2_after)
-    return {"val_loss": float(loss), "val_sfl": float(sfl), "val_dcl": float(dcl)}
+    objective.train()
+    a, b = totals / count if count else (math.nan, math.nan)
+    w_1, w_2 = objective.validation_weights()
+    first, second = objective.terms
+    return {
+        "val_loss": float(w_1 * a + w_2 * b),
+        f"val_{first}": float(a),
+        f"val_{second}": float(b),
+    }
+
+
+TITLES = {
+    "loss": "overall loss",
+    "sfl": "SFL (eq. 10)",
+    "dcl": "DCL (eq. 11)",
+    "photometric": "photometric loss",
+    "smoothness": "smoothness loss",
+}
 
 
 def plot_curves(history: pd.DataFrame, path: Path) -> None:
-    """Training and validation loss per epoch, with SFL and DCL, as a PNG (written atomically)."""
+    """Training and validation loss per epoch, with the objective's two terms (SFL and DCL for
+    the paper's), as a PNG (written atomically)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     figure, axes = plt.subplots(1, 3, figsize=(12, 3.5), constrained_layout=True)
-    panels = [("loss", "overall loss (eq. 12)"), ("sfl", "SFL (eq. 10)"), ("dcl", "DCL (eq. 11)")]
-    for axis, (name, title) in zip(axes, panels, strict=True):
+    names = [c.removeprefix("val_") for c in history.columns if c.startswith("val_")]
+    for axis, name in zip(axes, names, strict=True):
         axis.plot(history["epoch"], history[f"train_{name}"], "o-", label="training")
         axis.plot(history["epoch"], history[f"val_{name}"], "s-", label="validation")
         axis.set_xlabel("epoch")
-        axis.set_title(title)
+        axis.set_title(TITLES.get(name, name))
         axis.set_yscale("log")
         axis.grid(alpha=0.3)
     axes[0].legend()
@@ -438,8 +386,8 @@ class Trainer:
         log.info(
             "device %s, autocast %s, %d threads", self.device, self.dtype, torch.get_num_threads()
         )
-        self.siamese = SiameseLoss(self.model, options).train()
-        self.optimizer, self.scheduler = make_optimizer(self.model, options)
+        self.objective = make_objective(self.model, options).to(self.device).train()
+        self.optimizer, self.scheduler = make_optimizer(self.objective, options)
         self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.dtype == torch.float16)
         self.start_epoch, self.history, self.best_val_loss = 0, [], math.inf
         self.resume()
@@ -463,7 +411,7 @@ class Trainer:
         if not _compatible(saved, self.options, self.model_config):
             log.info("ignoring %s: it was written with other options", path)
             return
-        self.model.load_state_dict(saved["state_dict"])
+        self.objective.load_state_dict(saved["objective"])
         self.optimizer.load_state_dict(saved["optimizer"])
         self.scheduler.load_state_dict(saved["scheduler"])
         self.scaler.load_state_dict(saved["scaler"])
@@ -484,14 +432,21 @@ class Trainer:
     def run_epoch(self, epoch: int) -> dict[str, float]:
         """Train on epoch ``epoch``'s pairs, then validate; returns its row of the curves."""
         self.sampler.set_epoch(epoch)
-        lambda_2 = lambda_schedule(self.options).lambda_2(epoch)
+        weights = self.objective.weights(epoch)
+        first, second = self.objective.terms
         losses = EpochLosses()
         self.progress.start_epoch()
         for step, batch in enumerate(self.loader):
             self.progress.batch_fetched()
             batch = _to(batch, self.device)
             step_losses = process_batch(
-                self.siamese, batch, self.optimizer, self.scaler, self.options, lambda_2, self.dtype
+                self.objective,
+                batch,
+                self.optimizer,
+                self.scaler,
+                self.options,
+                weights,
+                self.dtype,
             )
             if step_losses is None:
                 losses.skipped += 1
@@ -507,18 +462,16 @@ class Trainer:
         train_seconds = self.progress.epoch_seconds()
         record = {
             "epoch": epoch,
-            "lambda_2": lambda_2,
+            "lambda_2": weights[1],
             "lr": self.scheduler.get_last_lr()[0],
             "train_loss": losses.mean(0),
-            "train_sfl": losses.mean(1),
-            "train_dcl": losses.mean(2),
+            f"train_{first}": losses.mean(1),
+            f"train_{second}": losses.mean(2),
             "skipped_steps": losses.skipped,
             "pairs_per_s": self.options.pairs_per_epoch / train_seconds,
             "data_wait_share": self.progress.wait / train_seconds,
         }
-        record |= validate(
-            self.siamese, self.val_loader, self.device, self.dtype, lambda_schedule(self.options)
-        )
+        record |= validate(self.objective, self.val_loader, self.device, self.dtype)
         record["seconds"] = self.progress.epoch_seconds()
         return record
 
@@ -539,13 +492,16 @@ class Trainer:
 
     def log_epoch(self, record: dict[str, float]) -> None:
         """The line of a finished epoch: training and validation losses, pairs/s, data wait."""
+        first, second = self.objective.terms
         log.info(
-            "epoch %d: train %.4f, val %.4f (SFL %.4f, DCL %.4f), %.2f pairs/s, data wait %.1f %%",
+            "epoch %d: train %.4f, val %.4f (%s %.4f, %s %.4f), %.2f pairs/s, data wait %.1f %%",
             record["epoch"],
             record["train_loss"],
             record["val_loss"],
-            record["val_sfl"],
-            record["val_dcl"],
+            first,
+            record[f"val_{first}"],
+            second,
+            record[f"val_{second}"],
             record["pairs_per_s"],
             100 * record["data_wait_share"],
         )
@@ -566,6 +522,7 @@ class Trainer:
         last = state | {
             "epoch": epoch,
             "best_val_loss": self.best_val_loss,
+            "objective": self.objective.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
             "scaler": self.scaler.state_dict(),

@@ -10,10 +10,15 @@ from typing import ClassVar
 
 from endodepth.options import StageOptions
 
-__all__ = ["DEVICE_NAMES", "TrainingOptions", "check_device_name"]
+__all__ = ["DEVICE_NAMES", "OBJECTIVE_NAMES", "TrainingOptions", "check_device_name"]
 
 DEVICE_NAMES = re.compile(r"auto|cpu|cuda(:[0-9]+)?|mps")
 """The values the option ``device`` accepts (torch device strings this project runs on)."""
+
+
+OBJECTIVE_NAMES = ("sparse_flow", "photometric")
+"""``sparse_flow``: the paper's SFL + DCL (eq. 12); ``photometric``: the baselines' warping loss
+with a pose network (:mod:`endodepth.learning.objectives`)."""
 
 
 def check_device_name(name: str) -> None:
@@ -32,6 +37,7 @@ class TrainingOptions(StageOptions):
     section: ClassVar[str] = "training"
 
     seed: int = 0
+    objective: str = "sparse_flow"
     device: str = "auto"
     epochs: int = 80
     pairs_per_epoch: int = 2000
@@ -48,6 +54,11 @@ class TrainingOptions(StageOptions):
     depth_scaling_epsilon: float = 1e-8
     depth_scaling_min_relative_depth: float | None = None
     warp_mask_threshold: float = 0.9
+    ssim_weight: float = 0.85
+    auto_mask: bool = False
+    smoothness: str = "edge_aware"
+    smoothness_weight: float = 1e-3
+    optimizer: str = "sgd"
     lr_min: float = 1e-4
     lr_max: float = 1e-3
     lr_half_cycle_steps: int = 2000
@@ -73,6 +84,10 @@ class TrainingOptions(StageOptions):
                 "cyclic learning rate runs from lr_min up to lr_max (paper: 1e-4 to 1e-3)"
             )
         check_device_name(self.device)
+        if self.objective not in OBJECTIVE_NAMES:
+            raise ValueError(
+                f"config training.objective is {self.objective!r}: use one of {OBJECTIVE_NAMES}"
+            )
 
     def to_dict(self) -> dict:
         values = asdict(self)

@@ -1,0 +1,95 @@
+"""The photometric warping loss of the baselines (Zhou et al. 2017; Yin et al. 2018; monodepth2).
+
+Frame k is resampled into frame j with the depth of j and the pose ``T_k_from_j`` (view
+synthesis, the inverse warp of SfMLearner, by the project's :func:`project_depth`); the loss
+compares the synthesised image with frame j where both fields of view hold (the black region
+outside the endoscope's view is left out, as the paper did for its comparison).
+
+``ssim_weight`` alpha gives ``alpha (1 - SSIM) / 2 + (1 - alpha) |I_j - I~_j|`` per pixel
+(Yin et al., eq. 3: alpha 0.85; SSIM of a 3x3 window, kornia); alpha 0 is Zhou et al.'s L1.
+With ``auto_mask`` (monodepth2, eq. 5) a pixel counts only where the synthesised image is closer
+to frame j than frame k itself, unwarped, is: it drops pixels that move with the camera or
+lack texture. (monodepth2's per-pixel minimum over several source frames needs three frames;
+a pair has one source per direction, so that minimum is the error itself.)
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from kornia.metrics import ssim
+from torch import nn
+
+from endodepth.learning.layers import project_depth
+
+__all__ = ["PhotometricLoss", "photometric_error", "synthesise_view"]
+
+
+def synthesise_view(
+    image_k: torch.Tensor,
+    mask_k: torch.Tensor,
+    depth_j: torch.Tensor,
+    K: torch.Tensor,
+    T_k_from_j: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Frame k seen from camera j (bilinear, ``align_corners=True`` as the Depth Warping layer).
+
+    Args:
+        image_k: ``(B, C, H, W)``; mask_k: ``(B, 1, H, W)`` frame k's field of view.
+        depth_j: ``(B, 1, H, W)``; K: ``(B, 3, 3)``; T_k_from_j: ``(B, 4, 4)``.
+
+    Returns:
+        ``(B, C, H, W)`` the synthesised image and ``(B, 1, H, W)`` where the sample lies in
+        front of camera k and inside its field of view (mask sampled >= 0.99).
+    """
+    b, _, h, w = depth_j.shape
+    uv_k, z_k = project_depth(depth_j, K, T_k_from_j)
+    size = torch.tensor([w - 1, h - 1], dtype=uv_k.dtype, device=uv_k.device)
+    grid = (2.0 * uv_k.permute(0, 2, 3, 1) / size - 1.0).nan_to_num(-2.0, -2.0, -2.0)
+    warped = F.grid_sample(image_k, grid, "bilinear", "border", align_corners=True)
+    inside = F.grid_sample(mask_k, grid, "bilinear", "zeros", align_corners=True)
+    return warped, ((inside >= 0.99) & (z_k > 0)).to(image_k.dtype)
+
+
+def photometric_error(
+    target: torch.Tensor, image: torch.Tensor, ssim_weight: float
+) -> torch.Tensor:
+    """Per-pixel ``alpha (1 - SSIM) / 2 + (1 - alpha) L1`` of images in [0, 1]: ``(B, 1, H, W)``."""
+    error = (target - image).abs().mean(1, keepdim=True)
+    if ssim_weight > 0:
+        dissimilarity = (1.0 - ssim(target, image, 3)).mean(1, keepdim=True) / 2.0
+        error = ssim_weight * dissimilarity + (1.0 - ssim_weight) * error
+    return error
+
+
+class PhotometricLoss(nn.Module):
+    """Masked mean photometric error of frame j against frame k warped into j: ``(B,)``.
+
+    Args (forward): ``target_j, image_k: (B, 3, H, W)`` in [0, 1] (not augmented), the field
+    of view ``fov_mask: (B, 1, H, W)``, ``depth_j: (B, 1, H, W)``, ``K: (B, 3, 3)``,
+    ``T_k_from_j: (B, 4, 4)``.
+    """
+
+    def __init__(self, ssim_weight: float = 0.85, auto_mask: bool = False) -> None:
+        super().__init__()
+        if not 0.0 <= ssim_weight <= 1.0:
+            raise ValueError(f"photometric ssim_weight must be in [0, 1], got {ssim_weight}")
+        self.ssim_weight = ssim_weight
+        self.auto_mask = auto_mask
+
+    def forward(
+        self,
+        target_j: torch.Tensor,
+        image_k: torch.Tensor,
+        fov_mask: torch.Tensor,
+        depth_j: torch.Tensor,
+        K: torch.Tensor,
+        T_k_from_j: torch.Tensor,
+    ) -> torch.Tensor:
+        warped, inside = synthesise_view(image_k, fov_mask, depth_j, K, T_k_from_j)
+        error = photometric_error(target_j, warped, self.ssim_weight)
+        weight = inside * (fov_mask > 0.5).to(error.dtype)
+        if self.auto_mask:
+            identity = photometric_error(target_j, image_k, self.ssim_weight)
+            weight = weight * (error < identity).to(error.dtype).detach()
+        return (weight * error).sum((1, 2, 3)) / weight.sum((1, 2, 3)).clamp_min(1.0)
