@@ -54,7 +54,7 @@ def test_output_shape_and_activation() -> None:
     torch.testing.assert_close(disparity(image), expected)
     torch.nn.init.constant_(disparity.final_conv.bias, 1e3)
     torch.nn.init.zeros_(disparity.final_conv.weight)
-    assert disparity(image).min() == pytest.approx(0.1, rel=1e-4)
+    assert disparity(image).min().item() == pytest.approx(0.1, rel=1e-4)
 
 
 def test_rejects_sizes_the_network_cannot_halve() -> None:
