@@ -126,7 +126,8 @@ training:
 # The methods of the paper's studies (docs/training.md, "Methods"): each replaces these keys of
 # `training` and `model`, with the same number of pairs and epochs. sfl+dcl (the paper's) writes results/fold_{p}/,
 # any other results/fold_{p}/{method}/. The photometric baselines train with Adam and predict
-# a sigmoid disparity, as their authors did.
+# a sigmoid disparity, as their authors did, on frames 1-2 apart; their learning rate and
+# frame interval were chosen on the validation subject (docs/training.md, "Methods").
 methods:
   sfl+dcl: {}
   sfl:
@@ -137,6 +138,8 @@ methods:
       ssim_weight: 0.0
       smoothness: second_order
       optimizer: adam
+      lr_max: 2.0e-4
+      frame_interval: [1, 2]
     model: {output: disparity}
   photometric-ssim:
     training:
@@ -144,6 +147,8 @@ methods:
       ssim_weight: 0.85
       smoothness: edge_aware
       optimizer: adam
+      lr_max: 2.0e-4
+      frame_interval: [1, 2]
     model: {output: disparity}
 
 # `snakemake --cores 2 study`: every fold, every method (results/study/).
