@@ -148,7 +148,8 @@ def method_section(method, section):
 
 def check_stage_options():
     """Build every options class checked beyond the schema, so a bad value stops the run now;
-    each method's training and model sections too (the model's against its schema section)."""
+    each method's training and model sections too (the model's against its schema section).
+    """
     model_schema = sheet_schema("config.schema.yaml")["properties"]["model"]
     for method in config["methods"]:
         try:
@@ -157,14 +158,15 @@ def check_stage_options():
         except ValueError as error:
             raise ValueError(f"config methods.{method}: {error}") from None
         except jsonschema.ValidationError as error:
-            raise ValueError(f"config methods.{method}.model: {error.message}") from None
+            raise ValueError(
+                f"config methods.{method}.model: {error.message}"
+            ) from None
 
 
-def check_study(sheet):
-    """The study's methods are defined in ``methods`` and its folds are patients of the sheet."""
-    study = config.get("study")
-    if study is None:
-        return
+def check_study(study, sheet):
+    """The study's methods are defined in ``methods`` and its folds are patients of the sheet
+    (checked when the rule ``study`` is asked for: other targets do not need the section).
+    """
     known = sorted(config["methods"])
     unknown = sorted(set(study.get("methods", [])) - set(known))
     if unknown:
@@ -193,7 +195,6 @@ check_folds(videos, config["folds"])
 check_ct_columns(videos, config["videos"])
 warn_test_videos_without_ct(videos, config["folds"])
 check_stage_options()
-check_study(videos)
 
 
 def method_dir(method):
@@ -396,6 +397,7 @@ def study_inputs(wildcards):
     training curves per fold (Fig. 4a); the figure fold's first test video per method (Fig. 3).
     """
     study = study_section()
+    check_study(study, videos)
     folds, methods, patient = study["folds"], study["methods"], study["figure_fold"]
     paper = methods[0]
     video = qualitative_video(patient)
