@@ -289,3 +289,11 @@ def test_fig_3_without_ct_spreads_over_the_registered_frames(qualitative_inputs,
     assert rows[0]["a"].registered is None
     qualitative_study_figure(rows, tmp_path / "fig_3.png")
     read_png(tmp_path / "fig_3.png")
+
+
+def test_a_study_of_one_method_has_an_empty_test_table_and_still_draws_fig_4b(two_folds, tmp_path):
+    one = two_folds[two_folds["method"] == "sfl+dcl"]
+    tests = wilcoxon_table(one, "fold_A", ["sfl+dcl"])
+    assert tests.empty and "p_value" in tests
+    ct_per_method_boxplot(one, "fold_A", ["sfl+dcl"], tests, tmp_path / "b.png")
+    assert (tmp_path / "b.png").stat().st_size > 1000

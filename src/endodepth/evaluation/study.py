@@ -58,6 +58,22 @@ DENSE_METRICS = ("abs_rel", "delta_1.25")
 CT_METRICS = ("residual_mm",)
 BOOTSTRAP_BLOCK = 1000
 MISSING = "–"
+WILCOXON_COLUMNS = [
+    "fold",
+    "evaluation",
+    "scaling",
+    "metric",
+    "method_a",
+    "method_b",
+    "n",
+    "median_a",
+    "median_b",
+    "mean_difference",
+    "ci_low",
+    "ci_high",
+    "statistic",
+    "p_value",
+]
 
 
 def read_per_frame(path: str | Path, fold: str, method: str) -> pd.DataFrame:
@@ -260,7 +276,8 @@ def wilcoxon_table(
             paired_wilcoxon(per_frame, fold, a, b, *test, resamples=resamples, seed=seed)
             for test in tests
             for a, b in combinations(methods, 2)
-        ]
+        ],
+        columns=WILCOXON_COLUMNS,
     )
 
 
