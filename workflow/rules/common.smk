@@ -165,7 +165,8 @@ def check_stage_options():
 
 def check_study(study, sheet):
     """The study's methods are defined in ``methods`` and its folds are patients of the sheet;
-    checked only when the study is asked for, since other targets do not need the section."""
+    checked only when the study is asked for, since other targets do not need the section.
+    """
     known = sorted(config["methods"])
     unknown = sorted(set(study.get("methods", [])) - set(known))
     if unknown:
