@@ -42,6 +42,7 @@ __all__ = [
     "qualitative_figure",
     "qualitative_row",
     "report_markdown",
+    "residual_boxplot",
     "surface_near",
     "training_curves_figure",
     "training_data_tables",
@@ -233,12 +234,24 @@ def ct_residual_boxplot(folds: list[FoldFiles], path: Path) -> None:
         if len(residuals):
             labels.append(fold.name.removeprefix("fold_"))
             values.append(residuals["value"].to_numpy())
-    figure, axis = plt.subplots(figsize=(1.5 + 1.2 * max(len(values), 1), 4))
+    residual_boxplot(values, labels, "test patient", "CT-based evaluation", path)
+
+
+def residual_boxplot(
+    values: list[np.ndarray],
+    labels: list[str],
+    xlabel: str,
+    title: str,
+    path: Path,
+    box_width: float = 1.2,
+) -> None:
+    """Box plots of CT residual errors (mm), one per entry of ``values``, as the paper's Fig. 4."""
+    figure, axis = plt.subplots(figsize=(1.5 + box_width * max(len(values), 1), 4))
     if values:
         axis.boxplot(values, tick_labels=labels)
-    axis.set_xlabel("test patient")
+    axis.set_xlabel(xlabel)
     axis.set_ylabel("residual error (mm)")
-    axis.set_title("CT-based evaluation")
+    axis.set_title(title)
     axis.grid(alpha=0.3, axis="y")
     figure.tight_layout()
     figure.savefig(path, dpi=120)

@@ -30,6 +30,7 @@ from endodepth.evaluation.report import (  # noqa: E402
     QualitativeRow,
     _markdown,
     ct_scale,
+    residual_boxplot,
     surface_near,
 )
 from endodepth.training_data.sparse_video import load_sparse_video  # noqa: E402
@@ -307,17 +308,9 @@ def ct_per_method_boxplot(
         note = "reference" if method == reference else f"p = {pair['p_value'].iloc[0]:.1e}"
         labels.append(f"{method}\n{note}")
         values.append(method_values)
-    figure, axis = plt.subplots(figsize=(1.5 + 1.6 * max(len(values), 1), 4))
-    if values:
-        axis.boxplot(values, tick_labels=labels)
     patient = fold.removeprefix("fold_")
-    axis.set_xlabel(f"method, test patient {patient} (p: paired Wilcoxon test vs {reference})")
-    axis.set_ylabel("residual error (mm)")
-    axis.set_title("CT-based evaluation per method")
-    axis.grid(alpha=0.3, axis="y")
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
+    xlabel = f"method, test patient {patient} (p: paired Wilcoxon test vs {reference})"
+    residual_boxplot(values, labels, xlabel, "CT-based evaluation per method", path, 1.6)
 
 
 def registered_cloud(path: str | Path, frame: int) -> np.ndarray:
