@@ -18,6 +18,7 @@ __all__ = [
     "backproject_depth",
     "homogeneous_pixel_grid",
     "project_depth",
+    "sampling_grid",
 ]
 
 
@@ -77,6 +78,15 @@ def project_depth(
     z_k = homogeneous[:, 2:3]
     uv_k = homogeneous[:, :2] / z_k
     return uv_k.reshape(b, 2, h, w), z_k.reshape(b, 1, h, w)
+
+
+def sampling_grid(uv: torch.Tensor) -> torch.Tensor:
+    """``grid_sample`` grid ``(B, H, W, 2)`` of pixel coordinates ``uv: (B, 2, H, W)``
+    (``align_corners=True``: pixel centres at -1 and 1); non-finite pixels fall outside."""
+    h, w = uv.shape[-2:]
+    size = torch.tensor([w - 1, h - 1], dtype=uv.dtype, device=uv.device)
+    grid = 2.0 * uv.permute(0, 2, 3, 1) / size - 1.0
+    return grid.nan_to_num(nan=-2.0, posinf=-2.0, neginf=-2.0)
 
 
 class DepthScaling(nn.Module):
@@ -192,9 +202,7 @@ class DepthWarping(nn.Module):
         points_k = backproject_depth(depth_k, K).reshape(b, 3, h * w)
         points_k_in_j = T_j_from_k[:, :3, :3] @ points_k + T_j_from_k[:, :3, 3:]
         points_k_in_j = points_k_in_j.reshape(b, 3, h, w)  # eq. 9: z-channel is Z~_k
-        size = torch.tensor([w - 1, h - 1], dtype=uv_k.dtype, device=uv_k.device)
-        grid = 2.0 * uv_k.permute(0, 2, 3, 1) / size - 1.0
-        grid = grid.nan_to_num(nan=-2.0, posinf=-2.0, neginf=-2.0)
+        grid = sampling_grid(uv_k)
         warped_points = F.grid_sample(
             points_k_in_j, grid, mode="bilinear", padding_mode="border", align_corners=True
         )

@@ -157,5 +157,6 @@ class LambdaSchedule:
 def overall_loss(
     flow_loss: torch.Tensor, consistency_loss: torch.Tensor, lambda_1: float, lambda_2: float
 ) -> torch.Tensor:
-    """Overall loss (eq. 12): ``lambda_1 L_flow + lambda_2 L_consist``."""
+    """Overall loss (eq. 12): ``lambda_1 L_flow + lambda_2 L_consist``; the training loop
+    weighs the photometric objective's two terms the same way."""
     return lambda_1 * flow_loss + lambda_2 * consistency_loss

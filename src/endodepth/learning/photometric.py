@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from kornia.metrics import ssim
 from torch import nn
 
-from endodepth.learning.layers import project_depth
+from endodepth.learning.layers import project_depth, sampling_grid
 
 __all__ = ["PhotometricLoss", "photometric_error", "synthesise_view"]
 
@@ -42,10 +42,8 @@ def synthesise_view(
         ``(B, C, H, W)`` the synthesised image and ``(B, 1, H, W)`` where the sample lies in
         front of camera k and inside its field of view (mask sampled >= 0.99).
     """
-    b, _, h, w = depth_j.shape
     uv_k, z_k = project_depth(depth_j, K, T_k_from_j)
-    size = torch.tensor([w - 1, h - 1], dtype=uv_k.dtype, device=uv_k.device)
-    grid = (2.0 * uv_k.permute(0, 2, 3, 1) / size - 1.0).nan_to_num(-2.0, -2.0, -2.0)
+    grid = sampling_grid(uv_k)
     warped = F.grid_sample(image_k, grid, "bilinear", "border", align_corners=True)
     inside = F.grid_sample(mask_k, grid, "bilinear", "zeros", align_corners=True)
     return warped, ((inside >= 0.99) & (z_k > 0)).to(image_k.dtype)

@@ -32,6 +32,7 @@ import torch
 
 from endodepth.atomic import atomic_path
 from endodepth.learning.device import autocast_context, resolve_autocast, resolve_device
+from endodepth.learning.losses import overall_loss
 from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
 from endodepth.learning.objectives import Objective, make_objective
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
@@ -92,7 +93,7 @@ def compute_losses(
     lambda_2 DCL``); the network runs in autocast ``dtype`` (None: float32)."""
     a, b = objective(batch, autocast_context(batch["K"].device, dtype))
     a, b = a.mean(), b.mean()
-    return weights[0] * a + weights[1] * b, a, b
+    return overall_loss(a, b, *weights), a, b
 
 
 def process_batch(
@@ -259,7 +260,7 @@ def validate(
     w_1, w_2 = objective.validation_weights()
     first, second = objective.terms
     return {
-        "val_loss": float(w_1 * a + w_2 * b),
+        "val_loss": float(overall_loss(a, b, w_1, w_2)),
         f"val_{first}": float(a),
         f"val_{second}": float(b),
     }
