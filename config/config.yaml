@@ -168,6 +168,7 @@ evaluation:
   ct:
     n_points: 3000
     landmark_tolerance_mm: 5.0
+    landmark_leave_one_out: true
     seed: 0
   fusion:  # docs/evaluation.md, section 7; d = the video's median sparse SfM depth
     scaling: global

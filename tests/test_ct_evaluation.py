@@ -12,6 +12,7 @@ from endodepth.evaluation.ct import (
     landmark_points,
     oriented_cloud,
     read_surface,
+    robust_initial_alignment,
     sample_uniform,
     true_points,
     write_registered_clouds,
@@ -81,6 +82,50 @@ def test_landmarks_give_the_known_similarity(view):
     assert initial.scale == pytest.approx(1 / scale, rel=1e-6)
     assert rotation_angle_deg(initial.rotation @ world_from_cam[:3, :3].T) < 1e-5
     assert np.allclose(initial.translation, world_from_cam[:3, 3], atol=1e-4)
+
+
+def misplaced(landmarks_ct: np.ndarray, which: int, offset_mm: float) -> np.ndarray:
+    """The landmarks with one CT point moved ``offset_mm`` (picked on the wrong tissue)."""
+    moved = landmarks_ct.copy()
+    moved[which] += offset_mm * np.array([0.6, 0.0, 0.8])
+    return moved
+
+
+@pytest.mark.parametrize("which", [0, 2, 5])
+def test_one_bad_landmark_is_left_out_and_the_rest_give_the_true_pose(view, which):
+    mesh, depth, world_from_cam, landmarks_ct = view
+    surface = Surface(mesh.vertices, mesh.faces)
+    points = oriented_cloud(depth, K)[0][::7]
+    cam = landmark_points(depth, K, LANDMARK_PIXELS)
+    bad = misplaced(landmarks_ct, which, 10.0)
+    kept = robust_initial_alignment(cam, bad, surface, points, leave_one_out=False)
+    alignment = robust_initial_alignment(cam, bad, surface, points)
+    assert kept.left_out is None and kept.median_distance_mm > 0.5
+    assert alignment.left_out == which and alignment.median_distance_all_mm > 0.5
+    assert alignment.median_distance_mm < 1e-3
+    assert rotation_angle_deg(alignment.similarity.rotation @ world_from_cam[:3, :3].T) < 1e-4
+    assert np.allclose(alignment.similarity.translation, world_from_cam[:3, 3], atol=1e-3)
+
+
+def test_good_landmarks_are_all_kept_and_three_cannot_spare_one(view):
+    mesh, depth, _, landmarks_ct = view
+    surface = Surface(mesh.vertices, mesh.faces)
+    points = oriented_cloud(depth, K)[0][::7]
+    cam = landmark_points(depth, K, LANDMARK_PIXELS)
+    assert robust_initial_alignment(cam, landmarks_ct, surface, points).left_out is None
+    three = robust_initial_alignment(cam[:3], misplaced(landmarks_ct, 0, 10.0)[:3], surface, points)
+    assert three.left_out is None
+
+
+def test_a_frame_with_one_bad_landmark_still_registers_to_the_true_pose(view):
+    mesh, depth, world_from_cam, landmarks_ct = view
+    surface = Surface(mesh.vertices, mesh.faces)
+    bad = misplaced(landmarks_ct, 2, 10.0)
+    result = evaluate_frame(
+        depth, K, surface, LANDMARK_PIXELS, bad, n_points=1000, truth=(depth, world_from_cam)
+    )
+    assert result.alignment.left_out == 2 and frame_summary(result)["landmark_left_out"] == 1
+    assert result.initial_tre_mm < 1e-2 and result.tre_mm < 0.05
 
 
 def test_sample_uniform_is_seeded_and_without_repeats():

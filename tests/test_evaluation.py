@@ -9,6 +9,8 @@ from endodepth.camera import Camera
 from endodepth.evaluation.fold import (
     landmarks_to_training_grid,
     sfm_evaluation,
+    sfm_reference_evaluation,
+    sparse_truth_evaluation,
     summarise,
     truth_to_training_grid,
 )
@@ -121,6 +123,27 @@ def test_sfm_evaluation_matches_hand_computed_abs_rel():
     scale = np.mean(10.0 / pred)
     expected = np.mean(np.abs(scale * pred - 10.0) / 10.0)
     assert first.loc["abs_rel", "value"] == pytest.approx(expected)
+
+
+def test_sparse_truth_scores_only_the_sparse_points_and_sfm_depth_true_up_to_scale_is_perfect():
+    truth = np.random.default_rng(3).uniform(5, 40, (16, 24))
+    video = tiny_video(truth / 3.0)  # SfM depth: the truth in SfM units
+    true_depth = np.stack([truth, truth])
+    reference = sfm_reference_evaluation("v", video, true_depth, PredictionOptions())
+    values = reference.set_index(["frame", "scaling", "metric"])["value"]
+    for j, frame in enumerate([3, 8]):
+        points = np.count_nonzero(video.sparse_depth(j))
+        for scaling in ["depth_scaling", "median"]:
+            assert values[(frame, scaling, "abs_rel")] == pytest.approx(0.0, abs=1e-6)
+            assert values[(frame, scaling, "scale")] == pytest.approx(3.0)
+            assert values[(frame, scaling, "n_valid")] == points
+    assert set(reference["evaluation"]) == {"sparse_truth"}
+    # A prediction wrong away from the sparse points is still perfect there.
+    wrong_elsewhere = np.full((2, 16, 24), 1e3)
+    points = video.observations
+    wrong_elsewhere[points.frame_pos, points.v.astype(int), points.u.astype(int)] = points.depth
+    table = sparse_truth_evaluation("v", wrong_elsewhere, video, true_depth, PredictionOptions())
+    assert table[table.metric == "abs_rel"]["value"].max() == pytest.approx(0.0, abs=1e-6)
 
 
 def test_summarise_gives_mean_std_median_per_metric():

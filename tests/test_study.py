@@ -10,6 +10,7 @@ import trimesh
 
 from endodepth.evaluation.report import QualitativeFiles
 from endodepth.evaluation.study import (
+    SFM_REFERENCE,
     cross_patient_table,
     ct_per_method_boxplot,
     paired_wilcoxon,
@@ -23,7 +24,12 @@ from endodepth.evaluation.study import (
 )
 from endodepth.training_data.sparse_video import SparseVideo, save_sparse_video
 
-SCALINGS = {"sfm": "depth_scaling", "dense_truth": "depth_scaling", "ct": "similarity"}
+SCALINGS = {
+    "sfm": "depth_scaling",
+    "dense_truth": "depth_scaling",
+    "sparse_truth": "depth_scaling",
+    "ct": "similarity",
+}
 
 
 def frames(fold, method, evaluation, metric, values, video="v1", scaling=None) -> pd.DataFrame:
@@ -79,6 +85,21 @@ def test_table_1_averages_the_folds_frame_means(two_folds):
     assert table.loc["sfl+dcl", ["dense_truth_folds", "ct_folds"]].tolist() == [1, 1]
     assert np.isnan(table.loc["sfl+dcl", "ct_residual_mm_std"])
     assert np.isnan(table.loc["sfl", "ct_residual_mm"]) and table.loc["sfl", "ct_folds"] == 0
+
+
+def test_table_1_has_the_sfm_reference_row_at_the_sparse_points_only(two_folds):
+    reference = frames("fold_A", SFM_REFERENCE, "sparse_truth", "abs_rel", [0.02, 0.04])
+    ours = frames("fold_A", "sfl+dcl", "sparse_truth", "abs_rel", [0.1, 0.2])
+    table = table_1(pd.concat([two_folds, ours, reference])).set_index("method")
+    assert list(table.index) == ["sfl+dcl", "sfl", SFM_REFERENCE]
+    assert table.loc[SFM_REFERENCE, "sparse_truth_abs_rel"] == pytest.approx(0.03)
+    assert table.loc["sfl+dcl", "sparse_truth_abs_rel"] == pytest.approx(0.15)
+    assert np.isnan(table.loc[SFM_REFERENCE, ["sfm_abs_rel", "dense_truth_abs_rel"]]).all()
+    assert table.loc[SFM_REFERENCE, ["sfm_folds", "ct_folds", "sparse_truth_folds"]].tolist() == [
+        0,
+        0,
+        1,
+    ]
 
 
 def test_table_1_scaling_picks_the_rows(two_folds):

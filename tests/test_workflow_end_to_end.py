@@ -79,7 +79,7 @@ def test_eval_table_contract(workdir):
     summary = pd.read_csv(workdir / "results/fold_p3/eval.csv")
     expected = ["fold", "method", "evaluation", "scaling", "metric", "mean", "std", "median", "n"]
     assert list(summary.columns) == expected
-    assert set(summary["evaluation"]) == {"sfm", "dense_truth", "ct"}
+    assert set(summary["evaluation"]) == {"sfm", "dense_truth", "sparse_truth", "ct"}
     assert set(summary["fold"]) == {"fold_p3"}
     metrics = set(summary["metric"])
     assert {"abs_rel", "delta_1.25", "delta_1.5625", "delta_1.953125", "residual_mm"} <= metrics
@@ -122,14 +122,15 @@ def test_study_of_two_methods_trains_only_the_new_method_and_adds_a_third_alone(
     dry = snakemake(workdir, "-n", "study")
     assert dry.returncode == 0, dry.stderr[-2000:]
     jobs = {"train", "predict", "evaluate_sfm", "evaluate_dense_truth", "evaluate_ct", "evaluate"}
-    assert scheduled_jobs(dry) == jobs | {"study"}
+    assert scheduled_jobs(dry) == jobs | {"study", "evaluate_sfm_reference"}
     assert dry.stdout.count("rule train:") == 1  # the paper's method was trained by the fixture
     result = snakemake(workdir, "study")
     assert result.returncode == 0, result.stderr[-4000:]
     study = workdir / "results/study"
-    table = pd.read_csv(study / "table_1.csv")
-    assert set(table["method"]) == {"sfl+dcl", "photometric-ssim"}
-    assert table["sfm_abs_rel"].notna().all()
+    table = pd.read_csv(study / "table_1.csv").set_index("method")
+    assert list(table.index) == ["sfl+dcl", "photometric-ssim", "sfm"]
+    assert table["sfm_abs_rel"].notna().tolist() == [True, True, False]
+    assert table["sparse_truth_abs_rel"].between(0, 1).all()
     wilcoxon = pd.read_csv(study / "wilcoxon.csv")
     assert {"method_a", "method_b", "p_value", "ci_low", "ci_high"} <= set(wilcoxon)
     for name in ["fig_4a_ct_per_patient.png", "fig_4b_ct_per_method.png", "fig_3_qualitative.png"]:

@@ -392,9 +392,26 @@ def study_param(key):
     return value
 
 
+def sfm_reference_videos():
+    """(patient, video) of each study fold's test videos with synthetic truth: Table I's
+    ``sfm`` row scores their sparse SfM depth."""
+    return [
+        (p, v)
+        for p in study_section("folds")
+        for v in fold_of(p).test
+        if has(v, "truth")
+    ]
+
+
+def sfm_reference_folds(wildcards):
+    """Params function: the patient of each file of the study's ``sfm_reference`` input."""
+    return [p for p, _ in sfm_reference_videos()]
+
+
 def study_inputs(wildcards):
-    """Per-frame tables of every configured (fold, method); the paper method's eval.csv and
-    training curves per fold (Fig. 4a); the figure fold's first test video per method (Fig. 3).
+    """Per-frame tables of every configured (fold, method) and the SfM reference of each test
+    video with truth (Table I); the paper method's eval.csv and training curves per fold (Fig.
+    4a); the figure fold's first test video per method (Fig. 3).
     """
     study = study_section()
     check_study(study, videos)
@@ -416,6 +433,10 @@ def study_inputs(wildcards):
             for m in methods
         ],
         "sparse": f"results/videos/{video}/sparse",
+        "sfm_reference": [
+            f"results/study/sfm_reference/{v}.parquet"
+            for _, v in sfm_reference_videos()
+        ],
     }
     if has(video, "ct_surface") and has(video, "landmarks"):
         inputs["ct_clouds"] = [

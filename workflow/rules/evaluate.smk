@@ -47,6 +47,28 @@ rule evaluate_dense_truth:
         "../scripts/evaluate_dense_truth.py"
 
 
+rule evaluate_sfm_reference:
+    input:
+        sparse="results/videos/{video}/sparse",
+        truth=sheet_file("truth"),
+    output:
+        "results/study/sfm_reference/{video}.parquet",
+    log:
+        "logs/evaluate_sfm_reference/{video}.log",
+    benchmark:
+        "benchmarks/evaluate_sfm_reference/{video}.tsv"
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 1
+    resources:
+        mem_mb=4000,
+        runtime=10,
+    params:
+        prediction=config["evaluation"]["prediction"],
+    script:
+        "../scripts/evaluate_sfm_reference.py"
+
+
 rule evaluate_ct:
     input:
         predictions="results/fold_{patient}{method}/predictions/{video}.npz",

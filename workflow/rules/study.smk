@@ -57,5 +57,6 @@ rule study:
         methods=study_param("methods"),
         figure_fold=study_param("figure_fold"),
         scaling=study_param("scaling"),
+        reference_folds=sfm_reference_folds,
     script:
         "../scripts/study.py"

@@ -547,11 +547,14 @@ properties:
       The study's methods (docs/training.md, "Methods"), each named by its key and given as the
       keys of the training and model sections it replaces. sfl+dcl, the paper's method, must be
       one of them; its outputs are results/fold_{patient}/..., any other method's
-      results/fold_{patient}/{method}/...
+      results/fold_{patient}/{method}/... The name sfm is kept for Table I's reference row
+      (the sparse SfM depth itself).
     required: [sfl+dcl]
     default: {sfl+dcl: {}}
     propertyNames:
       pattern: "^[a-z0-9][a-z0-9+_-]*$"
+      not:
+        const: sfm
     additionalProperties:
       type: object
       additionalProperties: false
@@ -641,6 +644,10 @@ properties:
             exclusiveMinimum: 0
             default: 5.0
             description: Every landmark (x_mm, y_mm, z_mm) must lie within this distance of the CT surface, else the run stops naming both files (the units rule, docs/evaluation.md; a mesh in other units than mm fails it).
+          landmark_leave_one_out:
+            type: boolean
+            default: true
+            description: The initial alignment of a frame with 4 or more landmarks may leave one landmark out, whichever fit (all landmarks, or all but one) places the frame's cloud closest to the CT surface (docs/evaluation.md, step 5); false fits all landmarks, as the paper did.
       fusion:
         type: object
         additionalProperties: false

@@ -9,6 +9,7 @@ import pandas as pd
 from endodepth.atomic import atomic_path
 from endodepth.evaluation.report import FoldFiles, QualitativeFiles, ct_residual_boxplot
 from endodepth.evaluation.study import (
+    SFM_REFERENCE,
     cross_patient_table,
     ct_per_method_boxplot,
     qualitative_rows,
@@ -34,9 +35,13 @@ per_frame = pd.concat(
     ignore_index=True,
 )
 figure_fold = f"fold_{params.figure_fold}"
+references = [
+    read_per_frame(path, f"fold_{p}", SFM_REFERENCE)
+    for p, path in zip(params.reference_folds, inputs.sfm_reference, strict=True)
+]
 
 tables = {
-    "table_1": table_1(per_frame, params.scaling),
+    "table_1": table_1(pd.concat([per_frame, *references], ignore_index=True), params.scaling),
     "cross_patient": cross_patient_table(per_frame, paper, params.scaling),
     "wilcoxon": wilcoxon_table(per_frame, figure_fold, methods, params.scaling),
 }

@@ -1,8 +1,8 @@
 """CT-based evaluation (paper, "Experiment Setup" and Fig. 4): register a depth map to the CT surface.
 
 One frame: depth prediction + intrinsics -> oriented point cloud (camera frame) -> ``n_points``
-uniformly sampled points -> initial similarity from landmark pairs (Umeyama) -> bounded IMLOP
--> residual error, the mean distance of the registered points to their closest surface points
+uniformly sampled points -> initial similarity from landmark pairs (Umeyama, robust to one bad
+landmark) -> bounded IMLOP -> residual error, the mean distance of the registered points to their closest surface points
 (mm). On synthetic data the true target registration error is reported as well. Formats and
 conventions: docs/evaluation.md.
 """
@@ -30,6 +30,7 @@ __all__ = [
     "CtFrameResult",
     "CtOptions",
     "LANDMARK_COLUMNS",
+    "LandmarkAlignment",
     "SURFACE_EXTENT_MM",
     "check_ct_units",
     "evaluate_frame",
@@ -42,6 +43,7 @@ __all__ = [
     "read_landmarks",
     "read_surface",
     "residual_mm",
+    "robust_initial_alignment",
     "sample_uniform",
     "target_registration_error",
     "true_points",
@@ -55,13 +57,28 @@ log = logging.getLogger(__name__)
 class CtOptions(StageOptions):
     """The point sampling of the CT-based evaluation (config section ``evaluation.ct``, see the
     schema): ``n_points`` per frame, frame ``f`` of a video drawn with seed ``seed + f``; the
-    units check of :func:`check_ct_units` (``landmark_tolerance_mm``)."""
+    units check of :func:`check_ct_units` (``landmark_tolerance_mm``); whether the initial
+    alignment may leave one landmark out (:func:`robust_initial_alignment`)."""
 
     section: ClassVar[str] = "evaluation.ct"
 
     n_points: int = 3000
     seed: int = 0
     landmark_tolerance_mm: float = 5.0
+    landmark_leave_one_out: bool = True
+
+
+@dataclass(frozen=True)
+class LandmarkAlignment:
+    """The initial alignment of one frame and the landmark it left out."""
+
+    similarity: Similarity
+    left_out: int | None
+    """Position of the landmark left out (None: all were used)."""
+    median_distance_mm: float
+    """Median distance of the placed cloud to the surface."""
+    median_distance_all_mm: float
+    """The same for the fit to every landmark."""
 
 
 @dataclass(frozen=True)
@@ -76,7 +93,8 @@ class CtFrameResult:
     initial_tre_mm: float | None
     """The same distance after the landmark alignment, before IMLOP (synthetic data only)."""
     registration: ImlopResult
-    initial: Similarity
+    alignment: LandmarkAlignment
+    """The initial alignment from the landmarks."""
     pixels: np.ndarray
     """``(N, 2)`` (u, v) of the sampled points."""
     points_cam: np.ndarray
@@ -256,8 +274,50 @@ def initial_alignment(
     ``pixels: (L, 2)`` landmark positions in the frame, ``ct_points: (L, 3)`` the same
     landmarks on the CT surface (mm), ``L >= 3`` not collinear.
     """
-    scale, rotation, translation = umeyama(landmark_points(depth, K, pixels), ct_points)
+    return _umeyama_similarity(landmark_points(depth, K, pixels), ct_points)
+
+
+def _umeyama_similarity(source: np.ndarray, target: np.ndarray) -> Similarity:
+    scale, rotation, translation = umeyama(source, target)
     return Similarity(scale, rotation, translation)
+
+
+TIE_TOLERANCE = 1e-3
+"""Relative difference of two median distances below which :func:`robust_initial_alignment`
+treats them as equal."""
+
+
+def robust_initial_alignment(
+    landmarks_cam: np.ndarray,
+    ct_points: np.ndarray,
+    surface: Surface,
+    points: np.ndarray,
+    leave_one_out: bool = True,
+) -> LandmarkAlignment:
+    """Initial similarity camera frame -> CT that one bad landmark cannot spoil.
+
+    ``landmarks_cam: (L, 3)`` landmarks back-projected with the depth map, ``ct_points: (L,
+    3)`` their CT points (mm), ``points: (N, 3)`` the frame's sampled cloud. The candidates are
+    the Umeyama fit to all landmarks and, with ``leave_one_out`` and ``L >= 4``, each fit that
+    leaves one landmark out. Each places the cloud on the surface and the one whose placed
+    cloud lies closest to it (median distance) is kept: a landmark picked on the wrong tissue,
+    or where the depth map is wrong, drags every fit that uses it off the surface, while the
+    fit without it lies on it. The landmarks alone cannot tell which one is bad. A fit must be
+    closer by more than :data:`TIE_TOLERANCE` (relative) to replace the one before it, so that
+    exact landmarks keep every landmark.
+    """
+    fit = _umeyama_similarity(landmarks_cam, ct_points)
+    distance_all = float(np.median(surface.distance(fit.apply(points))))
+    best = LandmarkAlignment(fit, None, distance_all, distance_all)
+    if not leave_one_out or len(landmarks_cam) < 4:
+        return best
+    for left_out in range(len(landmarks_cam)):
+        used = np.arange(len(landmarks_cam)) != left_out
+        candidate = _umeyama_similarity(landmarks_cam[used], ct_points[used])
+        distance = float(np.median(surface.distance(candidate.apply(points))))
+        if distance < (1.0 - TIE_TOLERANCE) * best.median_distance_mm:
+            best = LandmarkAlignment(candidate, left_out, distance, distance_all)
+    return best
 
 
 def orient_surface(
@@ -306,17 +366,23 @@ def evaluate_frame(
     seed: int = 0,
     options: ImlopOptions | None = None,
     truth: tuple[np.ndarray, np.ndarray] | None = None,
+    leave_one_out: bool = True,
 ) -> CtFrameResult:
     """Register one depth map to the CT surface and measure the residual error.
 
     ``depth: (H, W)`` z-depth (any scale), ``K: (3, 3)``, ``valid: (H, W)`` field-of-view mask,
     ``landmark_pixels: (L, 2)`` and ``landmark_ct_points: (L, 3)`` (mm). ``truth`` is the
     synthetic ``(true_depth: (H, W) mm, world_from_cam: (4, 4))`` for the true TRE.
+    ``leave_one_out``: see :func:`robust_initial_alignment`.
     """
     points, normals, pixels = oriented_cloud(depth, K, valid)
     chosen = sample_uniform(len(points), n_points, seed)
     points, normals, pixels = points[chosen], normals[chosen], pixels[chosen]
-    initial = initial_alignment(depth, K, landmark_pixels, landmark_ct_points)
+    landmarks_cam = landmark_points(depth, K, landmark_pixels)
+    alignment = robust_initial_alignment(
+        landmarks_cam, landmark_ct_points, surface, points, leave_one_out
+    )
+    initial = alignment.similarity
     aligned = initial.apply(points)
     surface, flipped = orient_surface(surface, aligned, normals @ initial.rotation.T)
     registration = register(points, normals, surface, initial, options)
@@ -332,7 +398,7 @@ def evaluate_frame(
         initial_residual_mm=residual_mm(surface, aligned),
         initial_tre_mm=initial_tre,
         registration=registration,
-        initial=initial,
+        alignment=alignment,
         pixels=pixels,
         points_cam=points,
         registered=registered,
@@ -348,10 +414,11 @@ def frame_summary(result: CtFrameResult) -> dict[str, float | int | bool | None]
         "tre_mm": result.tre_mm,
         "initial_residual_mm": result.initial_residual_mm,
         "initial_tre_mm": result.initial_tre_mm,
+        "landmark_left_out": int(result.alignment.left_out is not None),
         "scale": registration.scale,
-        "scale_change": registration.scale / result.initial.scale - 1.0,
+        "scale_change": registration.scale / result.alignment.similarity.scale - 1.0,
         "rotation_change_deg": rotation_angle_deg(
-            registration.rotation @ result.initial.rotation.T
+            registration.rotation @ result.alignment.similarity.rotation.T
         ),
         "iterations": registration.iterations,
         "converged": registration.converged,
@@ -382,7 +449,7 @@ def write_registered_clouds(
         "pixels": np.stack([r.pixels for r in results]),
         "inlier": np.stack([r.registration.inliers for r in results]),
         "ct_from_cam": np.stack([r.registration.similarity.matrix() for r in results]),
-        "initial_ct_from_cam": np.stack([r.initial.matrix() for r in results]),
+        "initial_ct_from_cam": np.stack([r.alignment.similarity.matrix() for r in results]),
         "residual_mm": np.array([r.residual_mm for r in results]),
     }
     with atomic_path(path) as temporary:

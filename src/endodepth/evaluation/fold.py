@@ -1,8 +1,8 @@
 """The fold evaluations (paper, "Experiment Setup"): against SfM, against dense truth, against CT.
 
 Each evaluation returns a tidy per-frame table with the columns of ``FRAME_COLUMNS``
-(``evaluation`` is ``sfm``, ``dense_truth`` or ``ct``; ``scaling`` says how the prediction's
-global scale was set); :func:`summarise` turns the per-frame tables of a fold into ``eval.csv``.
+(``evaluation`` is ``sfm``, ``dense_truth``, ``sparse_truth`` or ``ct``; ``scaling`` says how
+the prediction's global scale was set); :func:`summarise` turns the per-frame tables of a fold into ``eval.csv``.
 
 Coordinates: predictions live on the training grid of the video's sparse data. Landmarks are
 picked on the raw (distorted) video frame; they reach the training grid through the video's
@@ -42,6 +42,8 @@ __all__ = [
     "landmarks_to_training_grid",
     "load_truth_on_grid",
     "sfm_evaluation",
+    "sfm_reference_evaluation",
+    "sparse_truth_evaluation",
     "summarise",
     "truth_to_training_grid",
 ]
@@ -166,6 +168,48 @@ def dense_truth_evaluation(
     return pd.DataFrame(table, columns=FRAME_COLUMNS)
 
 
+def sparse_truth_evaluation(
+    name: str,
+    depth: np.ndarray,
+    video: SparseVideo,
+    true_depth: np.ndarray,
+    prediction: PredictionOptions,
+) -> pd.DataFrame:
+    """Synthetic data only: ``depth: (N, H, W)`` vs the true depth at the frame's sparse SfM
+    points only, where the SfM depth itself can be scored too (:func:`sfm_reference_evaluation`).
+
+    The scalings and their options are those of :func:`dense_truth_evaluation`; ``median`` is
+    the median ratio over the sparse points.
+    """
+    table = []
+    for j in range(len(video)):
+        at_sparse_points = np.where(video.sparse_depth(j) > 0, true_depth[j], 0.0)
+        valid = at_sparse_points > 0
+        if not valid.any():
+            continue
+        for scaling in SCALINGS:
+            errors = scaled_depth_errors(
+                positive(depth[j]),
+                true_depth[j],
+                valid,
+                scaling,
+                mask=video.soft_mask(j) * valid,
+                scale_reference=at_sparse_points,
+                epsilon=prediction.epsilon,
+            )
+            table += rows(name, int(video.frame_index[j]), "sparse_truth", scaling, errors)
+    return pd.DataFrame(table, columns=FRAME_COLUMNS)
+
+
+def sfm_reference_evaluation(
+    name: str, video: SparseVideo, true_depth: np.ndarray, prediction: PredictionOptions
+) -> pd.DataFrame:
+    """The reference row of Table I (method ``sfm``): the sparse SfM depth itself scored as a
+    prediction by :func:`sparse_truth_evaluation`, with its scale set the same way."""
+    sfm_depth = np.stack([video.sparse_depth(j) for j in range(len(video))])
+    return sparse_truth_evaluation(name, sfm_depth, video, true_depth, prediction)
+
+
 def load_truth_on_grid(
     folder: str | Path, grid: GridMapping, frames: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -219,7 +263,19 @@ def ct_evaluation(
             seed=options.seed + int(frame),
             options=imlop,
             truth=frame_truth,
+            leave_one_out=options.landmark_leave_one_out,
         )
+        alignment = result.alignment
+        if alignment.left_out is not None:
+            log.info(
+                "%s frame %d: landmark %d left out of the initial alignment (cloud to CT surface: "
+                "median %.2f mm without it, %.2f mm with it)",
+                name,
+                frame,
+                int(picks["landmark"].iloc[alignment.left_out]),
+                alignment.median_distance_mm,
+                alignment.median_distance_all_mm,
+            )
         values = {k: v for k, v in frame_summary(result).items() if v is not None}
         table += rows(name, int(frame), "ct", "similarity", values)
         results[int(frame)] = result

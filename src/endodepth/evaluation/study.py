@@ -37,6 +37,7 @@ from endodepth.training_data.sparse_video import load_sparse_video  # noqa: E402
 
 __all__ = [
     "PAPER_METHOD",
+    "SFM_REFERENCE",
     "bootstrap_mean_ci",
     "cross_patient_table",
     "ct_per_method_boxplot",
@@ -53,6 +54,8 @@ __all__ = [
 ]
 
 PAPER_METHOD = "sfl+dcl"
+SFM_REFERENCE = "sfm"
+"""Table I's reference row: the sparse SfM depth itself, scored only at its own points."""
 CT_SCALING = "similarity"
 SFM_METRICS = ("abs_rel", "delta_1.25", "delta_1.5625", "delta_1.953125")
 DENSE_METRICS = ("abs_rel", "delta_1.25")
@@ -114,11 +117,17 @@ def table_1(per_frame: pd.DataFrame, scaling: str = "depth_scaling") -> pd.DataF
 
     One row per method (in order of appearance): the mean over folds of each fold's per-frame
     mean of SfM abs_rel and the threshold tests sigma = 1.25, 1.25^2, 1.25^3 (``scaling``: how
-    the prediction's scale is set), of the dense-truth abs_rel and delta_1.25 (same scaling)
-    and of the CT residual (mm, Fig. 4); ``<column>_std`` the standard deviation across folds
-    (NaN for one fold) and ``<evaluation>_folds`` the number of folds with values.
+    the prediction's scale is set), of the dense-truth and sparse-truth (true depth at the SfM
+    points) abs_rel and delta_1.25 (same scaling) and of the CT residual (mm, Fig. 4);
+    ``<column>_std`` the standard deviation across folds (NaN for one fold) and
+    ``<evaluation>_folds`` the number of folds with values. The :data:`SFM_REFERENCE` row has
+    sparse-truth values only.
     """
-    blocks = [("sfm", scaling, SFM_METRICS), ("dense_truth", scaling, DENSE_METRICS)]
+    blocks = [
+        ("sfm", scaling, SFM_METRICS),
+        ("dense_truth", scaling, DENSE_METRICS),
+        ("sparse_truth", scaling, DENSE_METRICS),
+    ]
     columns = {}
     for evaluation, block_scaling, metrics in [*blocks, ("ct", CT_SCALING, CT_METRICS)]:
         by_method = {
