@@ -107,6 +107,7 @@ training:
   warp_mask_threshold: 0.9
   ssim_weight: 0.85
   auto_mask: false
+  min_reprojection: false
   smoothness: edge_aware
   smoothness_weight: 1.0e-3
   optimizer: sgd

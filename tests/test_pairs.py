@@ -8,6 +8,7 @@ import torch
 
 from endodepth.geometry import backproject, project, transform
 from endodepth.learning.augmentation import augment_frame, photometric_augmentation
+from endodepth.learning.model import to_network_input
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
 from endodepth.synthetic.surface_scene import make_video
 
@@ -52,6 +53,24 @@ def test_pair_tensors_agree_with_the_scene(video) -> None:
     assert sample["image_j"].shape == (3, sparse.height, sparse.width)
     assert sample["image_j"].min() >= -1 and sample["image_j"].max() <= 1
     assert set(np.unique(sample["fov_mask"].numpy())) == {0.0, 1.0}
+
+
+def test_the_third_frame_lies_across_j_from_k_and_leaves_the_pair_as_it_was(video) -> None:
+    sparse, _ = video
+    plain = PairDataset([sparse], interval=(2, 6), seed=1, augment=True, targets=True)
+    triple = PairDataset([sparse], interval=(2, 6), seed=1, augment=True, targets=True, third=True)
+    mirrored = 0
+    for index in range(40):
+        _, j, k = triple.pair(index)
+        sample, before = triple[index], plain[index]
+        for name, tensor in before.items():
+            assert torch.equal(sample[name], tensor), name
+        l = 2 * j - k if 0 <= 2 * j - k < len(sparse) else k  # noqa: E741
+        recorded = to_network_input(np.asarray(sparse.images[l])[None])[0]
+        assert torch.equal(sample["target_l"], recorded)
+        assert sample["image_l"].shape == sample["image_j"].shape
+        mirrored += l != k
+    assert mirrored > 20
 
 
 def test_augmentation_is_seeded_independent_and_keeps_the_border(video) -> None:

@@ -141,6 +141,36 @@ def test_auto_mask_drops_pixels_that_the_unwarped_frame_already_explains():
     assert PhotometricLoss(0.0, auto_mask=True)(**batch).item() == 0.0
 
 
+@pytest.mark.parametrize("ssim_weight", [0.0, 0.85])
+def test_minimum_reprojection_scores_each_pixel_by_the_source_that_sees_it(ssim_weight):
+    """Two copies of frame k, each with a different half hidden (an occluder): each alone
+    scores the hidden half, their per-pixel minimum (monodepth2, eq. 4) does not."""
+    batch = tensors(true_pose())
+    left, right = batch["image_k"].clone(), batch["image_k"].clone()
+    left[..., : W // 2] = 0.0
+    right[..., W // 2 :] = 1.0
+    pose, loss = batch["T_k_from_j"], PhotometricLoss(ssim_weight)
+    rest = {k: batch[k] for k in ("target_j", "fov_mask", "depth_j", "K")}
+    each = [loss(**rest, image_k=image, T_k_from_j=pose).item() for image in (left, right)]
+    both = loss.minimum(
+        rest["target_j"], [left, right], rest["fov_mask"], rest["depth_j"], rest["K"], [pose] * 2
+    ).item()
+    # What is left is the seam, where a window or a bilinear sample reaches both halves.
+    assert min(each) > 0.05 and both < min(each) / 5
+
+
+def test_a_source_that_sees_nothing_leaves_the_other_alone():
+    batch = tensors(true_pose())
+    behind = torch.tensor(true_pose((0.0, 0.0, -100.0)), dtype=torch.float32)[None]
+    loss = PhotometricLoss(0.85, auto_mask=True)
+    single = loss(**batch).item()
+    sources = [batch["image_k"], batch["image_k"]]
+    poses = [batch["T_k_from_j"], behind]
+    args = [batch[k] for k in ("target_j",)] + [sources, batch["fov_mask"], batch["depth_j"]]
+    both = loss.minimum(*args, batch["K"], poses).item()
+    assert both == pytest.approx(single, rel=1e-6)
+
+
 @pytest.mark.parametrize("form", ["edge_aware", "second_order"])
 def test_smoothness_ignores_the_depth_scale_and_is_zero_for_constant_depth(form):
     _, _, depth = render_pair()

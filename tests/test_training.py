@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
+from torch.utils.data import default_collate
 
-from endodepth.learning.model import ModelOptions, load_model
+from endodepth.learning.model import FCDenseNet, ModelOptions, load_model
+from endodepth.learning.objectives import make_objective
+from endodepth.learning.pairs import PairDataset
 from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
 from endodepth.synthetic.surface_scene import make_video, surface_mesh
-from endodepth.training_data.sparse_video import save_sparse_video
+from endodepth.training_data.sparse_video import load_sparse_video, save_sparse_video
 
 MODEL = ModelOptions(
     first_channels=8, growth=4, down_layers=(2, 2, 2), bottleneck_layers=2, up_layers=(2, 2, 2)
@@ -136,8 +140,6 @@ def test_non_finite_loss_skips_the_step(folders, tmp_path) -> None:
     assert not [w for w in caught if "lr_scheduler.step()" in str(w.message)]
     assert history["skipped_steps"].iloc[0] == 2
     torch.manual_seed(OPTIONS.seed)
-    from endodepth.learning.model import FCDenseNet
-
     initial = FCDenseNet(MODEL).state_dict()
     trained = weights(tmp_path / "out")
     for name, value in initial.items():
@@ -148,6 +150,23 @@ def test_non_finite_loss_skips_the_step(folders, tmp_path) -> None:
 PHOTOMETRIC = OPTIONS.__class__(
     **{**OPTIONS.__dict__, "objective": "photometric", "optimizer": "adam", "auto_mask": True}
 )
+
+
+def test_minimum_reprojection_scores_frame_j_from_k_and_l(folders, tmp_path) -> None:
+    options = PHOTOMETRIC.__class__(**{**PHOTOMETRIC.__dict__, "min_reprojection": True})
+    videos = [load_sparse_video(folder) for folder in folders[:2]]
+    dataset = PairDataset(videos, (2, 6), seed=3, targets=True, third=True)
+    batch = default_collate([dataset[i] for i in range(4)])
+    objective = make_objective(FCDenseNet(MODEL), options)
+    photometric, smoothness = objective(batch, contextlib.nullcontext())
+    (photometric.sum() + smoothness.sum()).backward()
+    for part in (objective.model, objective.pose):
+        assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in part.parameters())
+    hidden = batch | {"target_l": torch.ones_like(batch["target_l"])}  # l sees nothing useful
+    worse, _ = objective(hidden, contextlib.nullcontext())
+    assert not torch.equal(worse, photometric)  # frame l takes part in the minimum
+    history = run(folders, tmp_path / "out", options)
+    assert np.isfinite(history[["val_loss", "val_photometric", "val_smoothness"]]).all().all()
 
 
 def test_photometric_training_resumes_with_its_pose_network(folders, tmp_path) -> None:

@@ -481,6 +481,10 @@ properties:
         type: boolean
         default: false
         description: Photometric objective only. monodepth2's auto-masking, pixels where the unwarped source frame matches the target better than the warped one are left out.
+      min_reprojection:
+        type: boolean
+        default: false
+        description: Photometric objective only. monodepth2's minimum reprojection, frame j is the target of two sources (k and 2j - k) and each pixel takes the smaller error; the depth network sees frame j only.
       smoothness:
         type: string
         enum: [edge_aware, second_order]

@@ -453,7 +453,9 @@ def study_markdown(
         "Made by the `study` rule from `results/fold_*/**/eval_per_frame.parquet`; the same "
         "numbers are in the CSV files beside this one.",
         f"## Table I (table_1.csv): mean ± std across folds, scaling: {scaling}",
-        "Each fold's score is the mean over its test frames; `*_folds`: folds with values.",
+        "Each fold's score is the mean over its test frames; `*_folds`: folds with values. "
+        "`sparse_truth`: the true depth at the SfM points only; the row `sfm` is the sparse SfM "
+        "depth itself, which only those columns can score.",
         _markdown(_cells(_mean_and_std(table))),
         f"## Cross-patient study (cross_patient.csv): {method}",
         _markdown(_cells(cross_patient)),

@@ -30,16 +30,23 @@ from endodepth.learning.training_options import TrainingOptions
 __all__ = ["OBJECTIVES", "Objective", "PhotometricObjective", "SiameseLoss", "make_objective"]
 
 
-def _depths(
-    model: FCDenseNet, batch: dict[str, torch.Tensor], autocast: contextlib.AbstractContextManager
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The network's depth of both frames, ``(B, 1, H, W)`` each, in float32."""
-    images = torch.cat([batch["image_j"], batch["image_k"]])
+def _depth(
+    model: FCDenseNet, images: torch.Tensor, autocast: contextlib.AbstractContextManager
+) -> torch.Tensor:
+    """The network's depth ``(B, 1, H, W)`` in float32 of ``images: (B, 3, H, W)``."""
     if model.first_conv.weight.is_contiguous(memory_format=torch.channels_last):
         images = images.contiguous(memory_format=torch.channels_last)
     with autocast:
         depth = model(images)
-    depth_j, depth_k = depth.float().contiguous().chunk(2)
+    return depth.float().contiguous()
+
+
+def _depths(
+    model: FCDenseNet, batch: dict[str, torch.Tensor], autocast: contextlib.AbstractContextManager
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The network's depth of both frames, ``(B, 1, H, W)`` each, in one batch of ``2B``."""
+    images = torch.cat([batch["image_j"], batch["image_k"]])
+    depth_j, depth_k = _depth(model, images, autocast).chunk(2)
     return depth_j, depth_k
 
 
@@ -114,7 +121,10 @@ class PhotometricObjective(nn.Module):
     Terms ``("photometric", "smoothness")``, both directions j -> k and k -> j summed; weights
     ``(1, smoothness_weight)``. The pose network predicts ``T_k_from_j``; the reverse direction
     uses its inverse. The loss compares the frames as recorded (``target_j``, ``target_k``:
-    not augmented), while the networks see the augmented ones.
+    not augmented), while the networks see the augmented ones. With ``min_reprojection``
+    (monodepth2) frame j is the target of two sources, k and ``l = 2j - k`` (the pair dataset's
+    third frame), each pixel scored by the better one; the depth network then sees frame j
+    only.
     """
 
     terms = ("photometric", "smoothness")
@@ -126,6 +136,7 @@ class PhotometricObjective(nn.Module):
         self.photometric = PhotometricLoss(options.ssim_weight, options.auto_mask)
         self.smoothness = SmoothnessLoss(options.smoothness)
         self.smoothness_weight = options.smoothness_weight
+        self.min_reprojection = options.min_reprojection
 
     def weights(self, epoch: int) -> tuple[float, float]:
         return 1.0, self.smoothness_weight
@@ -137,6 +148,8 @@ class PhotometricObjective(nn.Module):
         self, batch: dict[str, torch.Tensor], autocast: contextlib.AbstractContextManager
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Returns ``(photometric_loss, smoothness_loss)``, each ``(B,)``."""
+        if self.min_reprojection:
+            return self._minimum_reprojection(batch, autocast)
         depth_j, depth_k = _depths(self.model, batch, autocast)
         T_k_from_j = self.pose(batch["image_j"], batch["image_k"])
         T_j_from_k = torch.linalg.inv(T_k_from_j)
@@ -149,6 +162,17 @@ class PhotometricObjective(nn.Module):
             depth_k, target_k, mask
         )
         return photometric, smoothness
+
+    def _minimum_reprojection(
+        self, batch: dict[str, torch.Tensor], autocast: contextlib.AbstractContextManager
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        depth_j = _depth(self.model, batch["image_j"], autocast)
+        poses = [self.pose(batch["image_j"], batch[f"image_{s}"]) for s in ("k", "l")]
+        target_j = (batch["target_j"] + 1) / 2
+        sources = [(batch[f"target_{s}"] + 1) / 2 for s in ("k", "l")]
+        mask, K = batch["fov_mask"], batch["K"]
+        photometric = self.photometric.minimum(target_j, sources, mask, depth_j, K, poses)
+        return photometric, self.smoothness(depth_j, target_j, mask)
 
 
 Objective = SiameseLoss | PhotometricObjective

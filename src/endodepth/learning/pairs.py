@@ -19,6 +19,9 @@ The tensors of one pair (float32; B is added by the DataLoader)::
     T_k_from_j, T_j_from_k        (4, 4)     relative poses
     target_j, target_k            (3, H, W)  with ``targets``: the frames not augmented, in
                                              [-1, 1] (what a photometric loss compares)
+    image_l (target_l)            (3, H, W)  with ``third``: frame l = 2j - k, on the other side
+                                             of j (k where that is outside the video), for the
+                                             minimum reprojection of monodepth2
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ class PairDataset(Dataset):
         augment: apply the photometric augmentation to each frame independently.
         names: one name per video for error messages (e.g. its folder).
         targets: also give each frame as recorded (``target_j``, ``target_k``).
+        third: also give frame ``l = 2j - k`` (``image_l``, and ``target_l`` with ``targets``).
     """
 
     def __init__(
@@ -60,6 +64,7 @@ class PairDataset(Dataset):
         augment: bool = False,
         names: Sequence[str] | None = None,
         targets: bool = False,
+        third: bool = False,
     ) -> None:
         names = list(names) if names is not None else [f"video {i}" for i in range(len(videos))]
         if not videos:
@@ -78,6 +83,7 @@ class PairDataset(Dataset):
         self.seed = int(seed)
         self.augment = augment
         self.targets = targets
+        self.third = third
         self.pipeline = photometric_augmentation() if augment else None
         self.anchors, self.partners = self._eligible(min_points)
         if not self.anchors:
@@ -139,9 +145,17 @@ class PairDataset(Dataset):
         }
         sample["image_j"] = self._image(video, j, int(seeds[0]))
         sample["image_k"] = self._image(video, k, int(seeds[1]))
+        frames = {"j": j, "k": k}
+        if self.third:
+            l = 2 * j - k if 0 <= 2 * j - k < len(video) else k  # noqa: E741
+            seed_l = np.random.default_rng([self.seed, index, 2]).integers(2**31)
+            sample["image_l"] = self._image(video, l, int(seed_l))
+            frames["l"] = l
         if self.targets:
-            sample["target_j"] = to_network_input(np.asarray(video.images[j])[None])[0]
-            sample["target_k"] = to_network_input(np.asarray(video.images[k])[None])[0]
+            for name, frame in frames.items():
+                sample[f"target_{name}"] = to_network_input(np.asarray(video.images[frame])[None])[
+                    0
+                ]
         return sample
 
 

@@ -8,12 +8,16 @@ outside the endoscope's view is left out, as the paper did for its comparison).
 ``ssim_weight`` alpha gives ``alpha (1 - SSIM) / 2 + (1 - alpha) |I_j - I~_j|`` per pixel
 (Yin et al., eq. 3: alpha 0.85; SSIM of a 3x3 window, kornia); alpha 0 is Zhou et al.'s L1.
 With ``auto_mask`` (monodepth2, eq. 5) a pixel counts only where the synthesised image is closer
-to frame j than frame k itself, unwarped, is: it drops pixels that move with the camera or
-lack texture. (monodepth2's per-pixel minimum over several source frames needs three frames;
-a pair has one source per direction, so that minimum is the error itself.)
+to frame j than the source frame itself, unwarped, is: it drops pixels that move with the camera
+or lack texture. With several source frames (:meth:`PhotometricLoss.minimum`, monodepth2's
+minimum reprojection, eq. 4) each pixel takes its smallest error over the sources that see it,
+so a pixel occluded or out of view in one source is scored by another; auto-masking then
+compares with the smallest unwarped error.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -84,10 +88,32 @@ class PhotometricLoss(nn.Module):
         K: torch.Tensor,
         T_k_from_j: torch.Tensor,
     ) -> torch.Tensor:
-        warped, inside = synthesise_view(image_k, fov_mask, depth_j, K, T_k_from_j)
-        error = photometric_error(target_j, warped, self.ssim_weight)
-        weight = inside * (fov_mask > 0.5).to(error.dtype)
+        return self.minimum(target_j, [image_k], fov_mask, depth_j, K, [T_k_from_j])
+
+    def minimum(
+        self,
+        target_j: torch.Tensor,
+        sources: Sequence[torch.Tensor],
+        fov_mask: torch.Tensor,
+        depth_j: torch.Tensor,
+        K: torch.Tensor,
+        poses: Sequence[torch.Tensor],
+    ) -> torch.Tensor:
+        """The loss with several ``sources`` (each ``(B, 3, H, W)``, pose ``T_source_from_j``
+        in ``poses``): per pixel the smallest error over the sources that see it (monodepth2,
+        eq. 4). One source gives :meth:`forward`."""
+        errors, seen = [], []
+        for image, pose in zip(sources, poses, strict=True):
+            warped, inside = synthesise_view(image, fov_mask, depth_j, K, pose)
+            errors.append(photometric_error(target_j, warped, self.ssim_weight))
+            seen.append(inside)
+        error = torch.stack(errors)
+        inside = torch.stack(seen)
+        error, _ = torch.where(inside > 0, error, error.detach().max() + 1.0).min(0)
+        weight = inside.amax(0) * (fov_mask > 0.5).to(error.dtype)
         if self.auto_mask:
-            identity = photometric_error(target_j, image_k, self.ssim_weight)
+            identity = torch.stack(
+                [photometric_error(target_j, image, self.ssim_weight) for image in sources]
+            ).amin(0)
             weight = weight * (error < identity).to(error.dtype).detach()
         return (weight * error).sum((1, 2, 3)) / weight.sum((1, 2, 3)).clamp_min(1.0)

@@ -201,6 +201,7 @@ def pair_datasets(
         options.augment,
         names=[str(f) for f in training_folders],
         targets=options.objective == "photometric",
+        third=options.objective == "photometric" and options.min_reprojection,
     )
     val_set = PairDataset(
         _load_videos(validation_folders),
@@ -210,6 +211,7 @@ def pair_datasets(
         augment=False,
         names=[str(f) for f in validation_folders],
         targets=options.objective == "photometric",
+        third=options.objective == "photometric" and options.min_reprojection,
     )
     log.info(
         "%d training anchor frames in %d videos, %d validation anchor frames in %d videos",

@@ -56,6 +56,7 @@ class TrainingOptions(StageOptions):
     warp_mask_threshold: float = 0.9
     ssim_weight: float = 0.85
     auto_mask: bool = False
+    min_reprojection: bool = False
     smoothness: str = "edge_aware"
     smoothness_weight: float = 1e-3
     optimizer: str = "sgd"
