@@ -8,7 +8,6 @@ import pytest
 from endodepth.evaluation.ct import (
     evaluate_frame,
     frame_summary,
-    initial_alignment,
     landmark_points,
     oriented_cloud,
     read_surface,
@@ -78,7 +77,10 @@ def test_landmark_without_depth_is_refused():
 def test_landmarks_give_the_known_similarity(view):
     _, depth, world_from_cam, landmarks_ct = view
     scale = 0.05  # the prediction is in other units
-    initial = initial_alignment(depth * scale, K, LANDMARK_PIXELS, landmarks_ct)
+    cam = landmark_points(depth * scale, K, LANDMARK_PIXELS)
+    surface = Surface(view[0].vertices, view[0].faces)
+    points = oriented_cloud(depth * scale, K)[0][::7]
+    initial = robust_initial_alignment(cam, landmarks_ct, surface, points).similarity
     assert initial.scale == pytest.approx(1 / scale, rel=1e-6)
     assert rotation_angle_deg(initial.rotation @ world_from_cam[:3, :3].T) < 1e-5
     assert np.allclose(initial.translation, world_from_cam[:3, 3], atol=1e-4)

@@ -65,11 +65,11 @@ def test_the_third_frame_lies_across_j_from_k_and_leaves_the_pair_as_it_was(vide
         sample, before = triple[index], plain[index]
         for name, tensor in before.items():
             assert torch.equal(sample[name], tensor), name
-        l = 2 * j - k if 0 <= 2 * j - k < len(sparse) else k  # noqa: E741
-        recorded = to_network_input(np.asarray(sparse.images[l])[None])[0]
+        across = 2 * j - k if 0 <= 2 * j - k < len(sparse) else k
+        recorded = to_network_input(np.asarray(sparse.images[across])[None])[0]
         assert torch.equal(sample["target_l"], recorded)
         assert sample["image_l"].shape == sample["image_j"].shape
-        mirrored += l != k
+        mirrored += across != k
     assert mirrored > 20
 
 

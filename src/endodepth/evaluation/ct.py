@@ -2,8 +2,8 @@
 
 One frame: depth prediction + intrinsics -> oriented point cloud (camera frame) -> ``n_points``
 uniformly sampled points -> initial similarity from landmark pairs (Umeyama, robust to one bad
-landmark) -> bounded IMLOP -> residual error, the mean distance of the registered points to their closest surface points
-(mm). On synthetic data the true target registration error is reported as well. Formats and
+landmark) -> bounded IMLOP -> residual error, the mean distance of the registered points to
+their closest surface points (mm). On synthetic data the true target registration error is reported as well. Formats and
 conventions: docs/evaluation.md.
 """
 
@@ -35,7 +35,6 @@ __all__ = [
     "check_ct_units",
     "evaluate_frame",
     "frame_summary",
-    "initial_alignment",
     "landmark_points",
     "orient_surface",
     "oriented_cloud",
@@ -266,18 +265,8 @@ def landmark_points(depth: np.ndarray, K: np.ndarray, pixels: np.ndarray) -> np.
     return rays * z[:, None]
 
 
-def initial_alignment(
-    depth: np.ndarray, K: np.ndarray, pixels: np.ndarray, ct_points: np.ndarray
-) -> Similarity:
-    """Similarity camera frame -> CT from landmark pairs (Umeyama).
-
-    ``pixels: (L, 2)`` landmark positions in the frame, ``ct_points: (L, 3)`` the same
-    landmarks on the CT surface (mm), ``L >= 3`` not collinear.
-    """
-    return _umeyama_similarity(landmark_points(depth, K, pixels), ct_points)
-
-
 def _umeyama_similarity(source: np.ndarray, target: np.ndarray) -> Similarity:
+    """Umeyama's least-squares similarity ``target ~ s R source + t`` of ``(L, 3)`` points."""
     scale, rotation, translation = umeyama(source, target)
     return Similarity(scale, rotation, translation)
 

@@ -147,10 +147,10 @@ class PairDataset(Dataset):
         sample["image_k"] = self._image(video, k, int(seeds[1]))
         frames = {"j": j, "k": k}
         if self.third:
-            l = 2 * j - k if 0 <= 2 * j - k < len(video) else k  # noqa: E741
-            seed_l = np.random.default_rng([self.seed, index, 2]).integers(2**31)
-            sample["image_l"] = self._image(video, l, int(seed_l))
-            frames["l"] = l
+            across = 2 * j - k if 0 <= 2 * j - k < len(video) else k
+            seed = np.random.default_rng([self.seed, index, 2]).integers(2**31)
+            sample["image_l"] = self._image(video, across, int(seed))
+            frames["l"] = across
         if self.targets:
             for name, frame in frames.items():
                 sample[f"target_{name}"] = to_network_input(np.asarray(video.images[frame])[None])[
