@@ -118,7 +118,7 @@ training:
   lr_max: 1.0e-3
   lr_half_cycle_steps: 40
   momentum: 0.9
-  grad_clip_norm: 10.0
+  grad_clip_norm: 1.0
   channels_last: true
   autocast: auto
   num_workers: 1
@@ -128,8 +128,7 @@ training:
 # `training` and `model`, with the same number of pairs and epochs. sfl+dcl (the paper's) writes results/fold_{p}/,
 # any other results/fold_{p}/{method}/. The photometric baselines train with Adam and predict
 # a sigmoid disparity, as their authors did, on frames 1-2 apart; their learning rate and
-# frame interval were chosen on the validation subject with gradients clipped at 1, which they
-# keep (docs/training.md, "Methods").
+# frame interval were chosen on the validation subject (docs/training.md, "Methods").
 methods:
   sfl+dcl: {}
   sfl:
@@ -142,7 +141,6 @@ methods:
       optimizer: adam
       lr_max: 2.0e-4
       frame_interval: [1, 2]
-      grad_clip_norm: 1.0
     model: {output: disparity}
   photometric-ssim:
     training:
@@ -152,7 +150,6 @@ methods:
       optimizer: adam
       lr_max: 2.0e-4
       frame_interval: [1, 2]
-      grad_clip_norm: 1.0
     model: {output: disparity}
 
 # `snakemake --cores 2 study`: every fold, every method (results/study/).

@@ -72,6 +72,7 @@ CONFIG_OVERRIDES = {
     "training.validation_pairs": 64,
     "training.lambda_2_switch_epoch": 3,
     "training.lr_half_cycle_steps": 40,
+    "training.grad_clip_norm": 1.0,
     "sfm.first_octave": 0,
 }
 # The paper-scale configuration: paper resolution and more data-loader workers on a GPU.
