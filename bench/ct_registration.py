@@ -83,12 +83,18 @@ def measure(results: Path, video: str, depth: np.ndarray, config: dict, override
     }
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def ct_parser(description: str) -> argparse.ArgumentParser:
+    """The arguments of the CT benches: results folder, video, its predictions, config."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--results", type=Path, default=ROOT / "results")
     parser.add_argument("--video", required=True)
     parser.add_argument("--predictions", type=Path, required=True)
     parser.add_argument("--config", type=Path, default=ROOT / "config" / "config.yaml")
+    return parser
+
+
+def main() -> None:
+    parser = ct_parser(__doc__.splitlines()[0])
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--next", action="append_const", const="--next", dest="set")
     arguments = parser.parse_args()

@@ -27,7 +27,6 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
 import json  # noqa: E402
 from dataclasses import replace  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -35,6 +34,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import yaml  # noqa: E402
+from ct_registration import ct_parser  # noqa: E402
 
 from endodepth.camera import read_camera  # noqa: E402
 from endodepth.evaluation.ct import (  # noqa: E402
@@ -62,7 +62,6 @@ from endodepth.synthetic.render import make_scene  # noqa: E402
 from endodepth.synthetic.truth import read_truth  # noqa: E402
 from endodepth.training_data.sparse_video import load_sparse_grid, load_sparse_video  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
 BAD_OFFSET_MM = 10.0
 
 
@@ -128,11 +127,7 @@ def initial_rows(depth, frames, grid, truth, surface, landmarks, options: CtOpti
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--results", type=Path, default=ROOT / "results")
-    parser.add_argument("--video", required=True)
-    parser.add_argument("--predictions", type=Path, required=True)
-    parser.add_argument("--config", type=Path, default=ROOT / "config" / "config.yaml")
+    parser = ct_parser(__doc__.splitlines()[0])
     parser.add_argument("--register", action="store_true")
     arguments = parser.parse_args()
     config = yaml.safe_load(arguments.config.read_text())
