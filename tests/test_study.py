@@ -13,6 +13,7 @@ from endodepth.evaluation.study import (
     SFM_REFERENCE,
     cross_patient_table,
     ct_per_method_boxplot,
+    fused_models_table,
     paired_wilcoxon,
     qualitative_frames,
     qualitative_rows,
@@ -318,3 +319,72 @@ def test_a_study_of_one_method_has_an_empty_test_table_and_still_draws_fig_4b(tw
     assert tests.empty and "p_value" in tests
     ct_per_method_boxplot(one, "fold_A", ["sfl+dcl"], tests, tmp_path / "b.png")
     assert (tmp_path / "b.png").stat().st_size > 1000
+
+
+def fusion_csv(path: Path, fold: str, completeness: dict[str, float], cv: float) -> Path:
+    """A fold's fusion.csv with one video: each model's completeness, accuracy 0.5 mm (the SfM
+    mesh 0.1 mm), and the video's scale drift ``cv``."""
+    rows = [("video", "depth_scaling_scale_cv", cv), ("video", "frames", 100.0)]
+    for model, value in completeness.items():
+        accuracy = 0.1 if model == "sfm_reference" else 0.5
+        rows += [(model, "completeness", value), (model, "accuracy_mean_mm", accuracy)]
+        rows += [(model, "iterations", 100.0)]
+    table = pd.DataFrame(rows, columns=["model", "metric", "value"])
+    table.insert(0, "video", "v1")
+    table.insert(0, "fold", fold)
+    table.to_csv(path, index=False)
+    return path
+
+
+def test_fused_models_table_bars_and_means(two_folds, tmp_path):
+    fusions = [
+        fusion_csv(
+            tmp_path / "a.csv",
+            "fold_A",
+            {"fused_depth_scaling": 0.9, "fused_global": 0.7, "sfm_reference": 0.75},
+            0.2,
+        ),
+        fusion_csv(
+            tmp_path / "b.csv",
+            "fold_B",
+            {"fused_depth_scaling": 0.8, "fused_global": 0.85, "sfm_reference": 0.9},
+            0.04,
+        ),
+    ]
+    table = fused_models_table(fusions)
+    rows = table.set_index(["fold", "model"])
+    assert rows.loc[("fold_A", "fused_depth_scaling"), "depth_scaling_scale_cv"] == 0.2
+    assert bool(rows.loc[("fold_A", "fused_depth_scaling"), "completeness_ok"])
+    assert not bool(rows.loc[("fold_A", "fused_global"), "completeness_ok"])
+    assert bool(rows.loc[("fold_B", "fused_depth_scaling"), "completeness_ok"])  # 0.80 counts
+    assert bool(rows.loc[("fold_A", "fused_global"), "accuracy_ok"])
+    assert not bool(rows.loc[("fold_A", "fused_global"), "completeness_above_sfm"])
+    assert not bool(rows.loc[("fold_B", "fused_depth_scaling"), "completeness_above_sfm"])
+    assert pd.isna(rows.loc[("fold_A", "sfm_reference"), "completeness_above_sfm"])
+    assert rows.loc[("mean", "fused_depth_scaling"), "completeness"] == pytest.approx(0.85)
+    assert rows.loc[("std", "fused_global"), "completeness"] == pytest.approx(
+        np.std([0.7, 0.85], ddof=1)
+    )
+    assert rows.loc[("mean", "sfm_reference"), "accuracy_mean_mm"] == pytest.approx(0.1)
+    assert np.isnan(rows.loc[("fold_A", "fused_global"), "tre_mm"])  # absent metric: NaN
+    text = study_markdown(
+        table_1(two_folds),
+        cross_patient_table(two_folds),
+        wilcoxon_table(two_folds, "fold_B", ["sfl+dcl", "sfl"]),
+        {},
+        fused=table,
+    )
+    assert "[fold_A, v1](../fold_A/fusion/v1/figure.png)" in text
+    assert "| fold_B | v1 | fused_depth_scaling | 0.500 |" in text
+
+
+def test_fused_models_table_without_fusions_keeps_its_columns(two_folds):
+    table = fused_models_table([])
+    assert table.empty and "completeness_ok" in table
+    assert "No fold of the study" in study_markdown(
+        table_1(two_folds),
+        cross_patient_table(two_folds),
+        wilcoxon_table(two_folds, "fold_B", ["sfl+dcl", "sfl"]),
+        {},
+        fused=table,
+    )

@@ -408,6 +408,19 @@ def sfm_reference_folds(wildcards):
     return [p for p, _ in sfm_reference_videos()]
 
 
+def fused_folds():
+    """The study folds whose test videos are fused (the ``fuse`` jobs fuse the default
+    method's depths): every fold with a CT test video, when the study has that method."""
+    if DEFAULT_METHOD not in study_section("methods"):
+        return []
+    return [p for p in study_section("folds") if fusion_metrics(p)]
+
+
+def study_fused_method(wildcards):
+    """Params function: the method the study's fused models come from (None: not fused)."""
+    return DEFAULT_METHOD if DEFAULT_METHOD in study_section("methods") else None
+
+
 def study_inputs(wildcards):
     """Per-frame tables of every configured (fold, method) and the SfM reference of each test
     video with truth (Table I); the paper method's eval.csv and training curves per fold (Fig.
@@ -437,6 +450,7 @@ def study_inputs(wildcards):
             f"results/study/sfm_reference/{v}.parquet"
             for _, v in sfm_reference_videos()
         ],
+        "fusions": [f"results/fold_{p}/fusion.csv" for p in fused_folds()],
     }
     if has(video, "ct_surface") and has(video, "landmarks"):
         inputs["ct_clouds"] = [

@@ -37,6 +37,11 @@ rule study:
             caption="../report/study_fig_4b.rst",
             category="Study",
         ),
+        fusion=report(
+            "results/study/fusion.csv",
+            caption="../report/study_fusion.rst",
+            category="Study",
+        ),
         fig_3=report(
             "results/study/fig_3_qualitative.png",
             caption="../report/study_fig_3.rst",
@@ -58,5 +63,6 @@ rule study:
         figure_fold=study_param("figure_fold"),
         scaling=study_param("scaling"),
         reference_folds=sfm_reference_folds,
+        fused_method=study_fused_method,
     script:
         "../scripts/study.py"

@@ -12,6 +12,7 @@ from endodepth.evaluation.study import (
     SFM_REFERENCE,
     cross_patient_table,
     ct_per_method_boxplot,
+    fused_models_table,
     qualitative_rows,
     qualitative_study_figure,
     read_per_frame,
@@ -44,6 +45,7 @@ tables = {
     "table_1": table_1(pd.concat([per_frame, *references], ignore_index=True), params.scaling),
     "cross_patient": cross_patient_table(per_frame, paper, params.scaling),
     "wilcoxon": wilcoxon_table(per_frame, figure_fold, methods, params.scaling),
+    "fusion": fused_models_table([Path(path) for path in inputs.fusions]),
 }
 for name, table in tables.items():
     with atomic_path(output[name]) as path:
@@ -79,7 +81,14 @@ figures = {
     "Fig. 3: qualitative comparison": Path(output.fig_3).name,
 }
 markdown = study_markdown(
-    tables["table_1"], tables["cross_patient"], tables["wilcoxon"], figures, paper, params.scaling
+    tables["table_1"],
+    tables["cross_patient"],
+    tables["wilcoxon"],
+    figures,
+    paper,
+    params.scaling,
+    fused=tables["fusion"] if params.fused_method else None,
+    fused_method=params.fused_method,
 )
 with atomic_path(output.markdown) as path:
     path.write_text(markdown)

@@ -42,6 +42,7 @@ __all__ = [
     "cross_patient_table",
     "ct_per_method_boxplot",
     "fold_statistic",
+    "fused_models_table",
     "paired_wilcoxon",
     "qualitative_frames",
     "qualitative_rows",
@@ -60,6 +61,16 @@ CT_SCALING = "similarity"
 SFM_METRICS = ("abs_rel", "delta_1.25", "delta_1.5625", "delta_1.953125")
 DENSE_METRICS = ("abs_rel", "delta_1.25")
 CT_METRICS = ("residual_mm",)
+FUSION_METRICS = (
+    "accuracy_mean_mm",
+    "accuracy_p95_mm",
+    "completeness",
+    "true_accuracy_mean_mm",
+    "true_completeness",
+    "tre_mm",
+)
+SFM_ONLY_MODEL = "sfm_reference"
+"""The fused-model table's reference: the SfM-only mesh of the same video."""
 BOOTSTRAP_BLOCK = 1000
 MISSING = "–"
 WILCOXON_COLUMNS = [
@@ -191,6 +202,52 @@ def cross_patient_table(
     ).rename_axis("fold")
     summary = scores.agg(["mean", "std", "min", "max"]).rename_axis("fold")
     return pd.concat([folds, summary]).reset_index()[["fold", *folds.columns]]
+
+
+def fused_models_table(
+    fusions: list[Path], max_accuracy_mm: float = 1.0, min_completeness: float = 0.80
+) -> pd.DataFrame:
+    """The fused 3D models across folds (issue 14; docs/evaluation.md, section 7).
+
+    ``fusions``: the ``fusion.csv`` of each fold (columns ``fold, video, model, metric,
+    value``). One row per (fold, video, model) with :data:`FUSION_METRICS`, the video's
+    ``depth_scaling_scale_cv`` (spread of the per-frame Depth Scaling factors: the scale drift
+    that a global scale cannot follow) and the bars ``accuracy_ok`` (mean accuracy <=
+    ``max_accuracy_mm``), ``completeness_ok`` (>= ``min_completeness``) and
+    ``completeness_above_sfm`` (above the :data:`SFM_ONLY_MODEL` mesh of the same video; empty
+    on that mesh's own row). Then per model the rows ``mean`` and ``std`` across the rows of
+    that model (bars left empty there).
+    """
+    columns = ["fold", "video", "model", *FUSION_METRICS, "depth_scaling_scale_cv"]
+    bars = ["accuracy_ok", "completeness_ok", "completeness_above_sfm"]
+    if not fusions:
+        return pd.DataFrame(columns=[*columns, *bars])
+    long = pd.concat([pd.read_csv(path) for path in fusions], ignore_index=True)
+    video = long[long["model"] == "video"]
+    drift = video[video["metric"] == "depth_scaling_scale_cv"].set_index(["fold", "video"])
+    models = long[(long["model"] != "video") & long["metric"].isin(FUSION_METRICS)]
+    wide = models.pivot_table(
+        index=["fold", "video", "model"], columns="metric", values="value", aggfunc="first"
+    ).reindex(columns=list(FUSION_METRICS))
+    wide = wide.reset_index().join(
+        drift["value"].rename("depth_scaling_scale_cv"), on=["fold", "video"]
+    )
+    reference = wide[wide["model"] == SFM_ONLY_MODEL].set_index(["fold", "video"])["completeness"]
+    sfm_completeness = wide.join(reference.rename("sfm"), on=["fold", "video"])["sfm"]
+    fused = wide["model"] != SFM_ONLY_MODEL
+    wide["accuracy_ok"] = (wide["accuracy_mean_mm"] <= max_accuracy_mm).astype("boolean")
+    wide["completeness_ok"] = (wide["completeness"] >= min_completeness).astype("boolean")
+    wide["completeness_above_sfm"] = (wide["completeness"] > sfm_completeness).astype("boolean")
+    wide.loc[~fused, "completeness_above_sfm"] = pd.NA
+    scores = [*FUSION_METRICS, "depth_scaling_scale_cv"]
+    summary = wide.groupby("model", sort=False)[scores].agg(["mean", "std"])
+    summary_rows = [
+        {"fold": statistic, "video": "", "model": model}
+        | {c: summary.loc[model, (c, statistic)] for c in scores}
+        for statistic in ("mean", "std")
+        for model in summary.index
+    ]
+    return pd.concat([wide, pd.DataFrame(summary_rows)], ignore_index=True)[[*columns, *bars]]
 
 
 def bootstrap_mean_ci(
@@ -437,6 +494,28 @@ def _mean_and_std(table: pd.DataFrame) -> pd.DataFrame:
     return shown
 
 
+def _fused_section(fused: pd.DataFrame | None, method: str) -> list[str]:
+    """The study.md section of the fused models (none without a table, a line when empty)."""
+    if fused is None:
+        return []
+    title = f"## Fused 3D models (fusion.csv): {method}, every fold's test videos with CT"
+    if fused.empty:
+        return [title, "No fold of the study has a test video with CT."]
+    videos = fused[fused["video"] != ""][["fold", "video"]].drop_duplicates()
+    links = ", ".join(
+        f"[{fold}, {video}](../{fold}/fusion/{video}/figure.png)"
+        for fold, video in videos.itertuples(index=False)
+    )
+    return [
+        title,
+        "Accuracy: distance of the model's vertices to CT after IMLOP (mm); completeness: share "
+        "of the viewed CT surface within 1 mm; `true_*` at the true pose; "
+        "`depth_scaling_scale_cv`: spread of the per-frame scales (docs/evaluation.md, "
+        "section 7). Figures: " + links + ".",
+        _markdown(_cells(fused)),
+    ]
+
+
 def study_markdown(
     table: pd.DataFrame,
     cross_patient: pd.DataFrame,
@@ -444,9 +523,13 @@ def study_markdown(
     figures: dict[str, str],
     method: str = PAPER_METHOD,
     scaling: str = "depth_scaling",
+    fused: pd.DataFrame | None = None,
+    fused_method: str = PAPER_METHOD,
 ) -> str:
     """The text of ``results/study/study.md``: Table I, the cross-patient table, the Wilcoxon
-    tests (p-values in scientific notation) and links to the figures (``{title: file name}``)."""
+    tests (p-values in scientific notation), the fused models (:func:`fused_models_table`,
+    with a link to each video's ``figure.png``) and links to the figures (``{title: file
+    name}``). ``fused_method``: the method the fused models come from."""
     tests = tests.assign(p_value=[f"{p:.2e}" if pd.notna(p) else MISSING for p in tests["p_value"]])
     parts = [
         "# Study across folds and methods",
@@ -463,6 +546,7 @@ def study_markdown(
         "Frames paired by (video, frame); mean_difference = a - b with its 95 % bootstrap "
         "interval [ci_low, ci_high].",
         _markdown(_cells(tests)),
+        *_fused_section(fused, fused_method),
         "## Figures",
         "\n\n".join(f"![{title}]({name})" for title, name in figures.items()),
     ]
