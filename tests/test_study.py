@@ -14,6 +14,7 @@ from endodepth.evaluation.study import (
     cross_patient_table,
     ct_per_method_boxplot,
     fused_models_table,
+    methods_per_fold_table,
     paired_wilcoxon,
     qualitative_frames,
     qualitative_rows,
@@ -211,6 +212,22 @@ def test_wilcoxon_table_orders_pairs_by_the_methods():
     ]
 
 
+def test_methods_per_fold_rows_and_ratio(two_folds):
+    table = methods_per_fold_table(two_folds).set_index(["fold", "method"])
+    assert list(table.index) == [
+        ("fold_A", "sfl+dcl"),
+        ("fold_A", "sfl"),
+        ("fold_B", "sfl+dcl"),
+        ("fold_B", "sfl"),
+    ]
+    assert table.loc[("fold_B", "sfl+dcl"), "sfm_abs_rel"] == pytest.approx(0.175)
+    assert table.loc[("fold_A", "sfl"), "sfm_abs_rel_ratio"] == pytest.approx(0.15 / 0.4)
+    assert table.loc[("fold_B", "sfl"), "sfm_abs_rel_ratio"] == pytest.approx(0.175 / 0.6)
+    assert table.loc[("fold_A", "sfl+dcl"), "sfm_abs_rel_ratio"] == pytest.approx(1.0)
+    assert table.loc[("fold_A", "sfl+dcl"), "ct_residual_mm"] == pytest.approx(0.4)
+    assert np.isnan(table.loc[("fold_B", "sfl+dcl"), "ct_residual_mm"])  # fold B has no CT
+
+
 def test_read_per_frame_labels_and_checks(tmp_path):
     table = frames("fold_A", "sfl", "sfm", "abs_rel", [0.1]).drop(columns=["method"])
     table.to_parquet(tmp_path / "t.parquet")
@@ -235,7 +252,8 @@ def test_fig_4b_and_markdown_without_ct_in_one_fold(two_folds, tmp_path):
     ct_per_method_boxplot(two_folds, "fold_B", ["sfl+dcl", "sfl"], tests, tmp_path / "b.png")
     read_png(tmp_path / "b.png")
     table, cross = table_1(two_folds), cross_patient_table(two_folds)
-    text = study_markdown(table, cross, tests, {"Fig. 4b": "a.png"})
+    per_fold = methods_per_fold_table(two_folds)
+    text = study_markdown(table, cross, tests, per_fold, {"Fig. 4b": "a.png"})
     paper = table.iloc[0]
     abs_rel = f"{paper['sfm_abs_rel']:.3f} ± {paper['sfm_abs_rel_std']:.3f}"
     delta = f"{paper['sfm_delta_1.25']:.3f} ± {paper['sfm_delta_1.25_std']:.3f}"
@@ -245,6 +263,7 @@ def test_fig_4b_and_markdown_without_ct_in_one_fold(two_folds, tmp_path):
         "| fold_A | 0.150 | 0.790 | 0.300 | 0.400 | 0.400 | 2.500 | 2 | 2 | True | False |" in text
     )
     assert "![Fig. 4b](a.png)" in text
+    assert "| fold_B | sfl | 0.600 | – | – | – | 0.292 |" in text
 
 
 @pytest.fixture
@@ -371,6 +390,7 @@ def test_fused_models_table_bars_and_means(two_folds, tmp_path):
         table_1(two_folds),
         cross_patient_table(two_folds),
         wilcoxon_table(two_folds, "fold_B", ["sfl+dcl", "sfl"]),
+        methods_per_fold_table(two_folds),
         {},
         fused=table,
     )
@@ -385,6 +405,7 @@ def test_fused_models_table_without_fusions_keeps_its_columns(two_folds):
         table_1(two_folds),
         cross_patient_table(two_folds),
         wilcoxon_table(two_folds, "fold_B", ["sfl+dcl", "sfl"]),
+        methods_per_fold_table(two_folds),
         {},
         fused=table,
     )

@@ -135,6 +135,9 @@ def test_study_of_two_methods_trains_only_the_new_method_and_adds_a_third_alone(
     assert {"method_a", "method_b", "p_value", "ci_low", "ci_high"} <= set(wilcoxon)
     for name in ["fig_4a_ct_per_patient.png", "fig_4b_ct_per_method.png", "fig_3_qualitative.png"]:
         assert (study / name).stat().st_size > 1000
+    per_fold = pd.read_csv(study / "methods_per_fold.csv")
+    assert list(per_fold["method"]) == ["sfl+dcl", "photometric-ssim"]
+    assert per_fold["sfm_abs_rel_ratio"].iloc[0] == 1.0
     fused = pd.read_csv(study / "fusion.csv")  # the fixture's report fused fold p3 already
     assert set(fused["model"]) == {"fused_global", "fused_depth_scaling", "sfm_reference"}
     assert fused.loc[fused["fold"] == "fold_p3", "completeness"].between(0, 1).all()

@@ -22,6 +22,11 @@ rule study:
             caption="../report/study_cross_patient.rst",
             category="Study",
         ),
+        methods_per_fold=report(
+            "results/study/methods_per_fold.csv",
+            caption="../report/study_methods_per_fold.rst",
+            category="Study",
+        ),
         wilcoxon=report(
             "results/study/wilcoxon.csv",
             caption="../report/study_wilcoxon.rst",

@@ -13,6 +13,7 @@ from endodepth.evaluation.study import (
     cross_patient_table,
     ct_per_method_boxplot,
     fused_models_table,
+    methods_per_fold_table,
     qualitative_rows,
     qualitative_study_figure,
     read_per_frame,
@@ -44,6 +45,7 @@ references = [
 tables = {
     "table_1": table_1(pd.concat([per_frame, *references], ignore_index=True), params.scaling),
     "cross_patient": cross_patient_table(per_frame, paper, params.scaling),
+    "methods_per_fold": methods_per_fold_table(per_frame, paper, params.scaling),
     "wilcoxon": wilcoxon_table(per_frame, figure_fold, methods, params.scaling),
     "fusion": fused_models_table([Path(path) for path in inputs.fusions]),
 }
@@ -84,6 +86,7 @@ markdown = study_markdown(
     tables["table_1"],
     tables["cross_patient"],
     tables["wilcoxon"],
+    tables["methods_per_fold"],
     figures,
     paper,
     params.scaling,

@@ -43,6 +43,7 @@ __all__ = [
     "ct_per_method_boxplot",
     "fold_statistic",
     "fused_models_table",
+    "methods_per_fold_table",
     "paired_wilcoxon",
     "qualitative_frames",
     "qualitative_rows",
@@ -248,6 +249,34 @@ def fused_models_table(
         for model in summary.index
     ]
     return pd.concat([wide, pd.DataFrame(summary_rows)], ignore_index=True)[[*columns, *bars]]
+
+
+def methods_per_fold_table(
+    per_frame: pd.DataFrame, method: str = PAPER_METHOD, scaling: str = "depth_scaling"
+) -> pd.DataFrame:
+    """Every method on every fold: the comparison of Table I before the mean over folds.
+
+    One row per (fold, method), in the order of ``per_frame``: the fold's per-frame means of
+    SfM abs_rel and delta_1.25 and dense-truth abs_rel (``scaling``) and the CT residual (mm),
+    and ``sfm_abs_rel_ratio``, ``method``'s SfM abs_rel over the row's (at most 0.5 where
+    ``method`` has half the error or less; 1 on its own rows).
+    """
+    scores = (
+        pd.DataFrame(
+            {
+                "sfm_abs_rel": fold_statistic(per_frame, "sfm", scaling, "abs_rel"),
+                "sfm_delta_1.25": fold_statistic(per_frame, "sfm", scaling, "delta_1.25"),
+                "dense_truth_abs_rel": fold_statistic(per_frame, "dense_truth", scaling, "abs_rel"),
+                "ct_residual_mm": fold_statistic(per_frame, "ct", CT_SCALING, "residual_mm"),
+            }
+        )
+        .swaplevel()
+        .sort_index(level="fold", sort_remaining=False)
+    )
+    reference = scores["sfm_abs_rel"].xs(method, level="method")
+    ratio = reference.reindex(scores.index.get_level_values("fold")).to_numpy()
+    scores["sfm_abs_rel_ratio"] = ratio / scores["sfm_abs_rel"].to_numpy()
+    return scores.reset_index()[["fold", "method", *scores.columns]]
 
 
 def bootstrap_mean_ci(
@@ -520,14 +549,15 @@ def study_markdown(
     table: pd.DataFrame,
     cross_patient: pd.DataFrame,
     tests: pd.DataFrame,
+    per_fold: pd.DataFrame,
     figures: dict[str, str],
     method: str = PAPER_METHOD,
     scaling: str = "depth_scaling",
     fused: pd.DataFrame | None = None,
     fused_method: str = PAPER_METHOD,
 ) -> str:
-    """The text of ``results/study/study.md``: Table I, the cross-patient table, the Wilcoxon
-    tests (p-values in scientific notation), the fused models (:func:`fused_models_table`,
+    """The text of ``results/study/study.md``: Table I, the cross-patient table, every method
+    on every fold, the Wilcoxon tests (p-values in scientific notation), the fused models (:func:`fused_models_table`,
     with a link to each video's ``figure.png``) and links to the figures (``{title: file
     name}``). ``fused_method``: the method the fused models come from."""
     tests = tests.assign(p_value=[f"{p:.2e}" if pd.notna(p) else MISSING for p in tests["p_value"]])
@@ -542,6 +572,9 @@ def study_markdown(
         _markdown(_cells(_mean_and_std(table))),
         f"## Cross-patient study (cross_patient.csv): {method}",
         _markdown(_cells(cross_patient)),
+        "## Every method on every fold (methods_per_fold.csv)",
+        f"`sfm_abs_rel_ratio`: {method}'s SfM abs_rel over the row's.",
+        _markdown(_cells(per_fold)),
         "## Paired Wilcoxon signed-rank tests (wilcoxon.csv)",
         "Frames paired by (video, frame); mean_difference = a - b with its 95 % bootstrap "
         "interval [ci_low, ci_high].",
