@@ -14,6 +14,7 @@ from endodepth.evaluation.study import (
     cross_patient_table,
     ct_per_method_boxplot,
     fused_models_table,
+    methods_per_fold_figure,
     methods_per_fold_table,
     paired_wilcoxon,
     qualitative_frames,
@@ -226,6 +227,12 @@ def test_methods_per_fold_rows_and_ratio(two_folds):
     assert table.loc[("fold_A", "sfl+dcl"), "sfm_abs_rel_ratio"] == pytest.approx(1.0)
     assert table.loc[("fold_A", "sfl+dcl"), "ct_residual_mm"] == pytest.approx(0.4)
     assert np.isnan(table.loc[("fold_B", "sfl+dcl"), "ct_residual_mm"])  # fold B has no CT
+
+
+def test_methods_per_fold_figure_draws_a_fold_without_ct(two_folds, tmp_path):
+    methods_per_fold_figure(methods_per_fold_table(two_folds), tmp_path / "m.png")
+    image = read_png(tmp_path / "m.png")
+    assert image.shape[1] > image.shape[0]  # two panels side by side
 
 
 def test_read_per_frame_labels_and_checks(tmp_path):

@@ -27,6 +27,11 @@ rule study:
             caption="../report/study_methods_per_fold.rst",
             category="Study",
         ),
+        fig_methods_per_fold=report(
+            "results/study/fig_methods_per_fold.png",
+            caption="../report/study_fig_methods_per_fold.rst",
+            category="Study",
+        ),
         wilcoxon=report(
             "results/study/wilcoxon.csv",
             caption="../report/study_wilcoxon.rst",

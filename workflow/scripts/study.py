@@ -13,6 +13,7 @@ from endodepth.evaluation.study import (
     cross_patient_table,
     ct_per_method_boxplot,
     fused_models_table,
+    methods_per_fold_figure,
     methods_per_fold_table,
     qualitative_rows,
     qualitative_study_figure,
@@ -57,6 +58,8 @@ folds = [
     FoldFiles(f"fold_{p}", Path(summary), per_frame_paths[p, paper], Path(curves))
     for p, summary, curves in zip(params.folds, inputs.summaries, inputs.curves, strict=True)
 ]
+with atomic_path(output.fig_methods_per_fold) as path:
+    methods_per_fold_figure(tables["methods_per_fold"], path)
 with atomic_path(output.fig_4a) as path:
     ct_residual_boxplot(folds, path)
 with atomic_path(output.fig_4b) as path:
@@ -81,6 +84,7 @@ figures = {
     "Fig. 4a: CT residual per test patient": Path(output.fig_4a).name,
     "Fig. 4b: CT residual per method": Path(output.fig_4b).name,
     "Fig. 3: qualitative comparison": Path(output.fig_3).name,
+    "Every method on every fold": Path(output.fig_methods_per_fold).name,
 }
 markdown = study_markdown(
     tables["table_1"],

@@ -43,6 +43,7 @@ __all__ = [
     "ct_per_method_boxplot",
     "fold_statistic",
     "fused_models_table",
+    "methods_per_fold_figure",
     "methods_per_fold_table",
     "paired_wilcoxon",
     "qualitative_frames",
@@ -277,6 +278,39 @@ def methods_per_fold_table(
     ratio = reference.reindex(scores.index.get_level_values("fold")).to_numpy()
     scores["sfm_abs_rel_ratio"] = ratio / scores["sfm_abs_rel"].to_numpy()
     return scores.reset_index()[["fold", "method", *scores.columns]]
+
+
+def methods_per_fold_figure(per_fold: pd.DataFrame, path: Path, max_abs_rel: float = 0.15) -> None:
+    """Grouped bars of :func:`methods_per_fold_table`: each fold's SfM-based abs_rel (left) and
+    CT residual (right, mm) per method, with the cross-patient bar ``max_abs_rel``."""
+    folds = list(dict.fromkeys(per_fold["fold"]))
+    methods = list(dict.fromkeys(per_fold["method"]))
+    table = per_fold.set_index(["fold", "method"])
+    width = 0.8 / len(methods)
+    figure, axes = plt.subplots(1, 2, figsize=(5 + 1.6 * len(folds), 4))
+    for axis, column, title in (
+        (axes[0], "sfm_abs_rel", "SfM-based abs rel"),
+        (axes[1], "ct_residual_mm", "CT residual (mm)"),
+    ):
+        for i, method in enumerate(methods):
+            values = [table[column].get((fold, method), np.nan) for fold in folds]
+            axis.bar(
+                np.arange(len(folds)) + (i - (len(methods) - 1) / 2) * width,
+                values,
+                width,
+                label=method,
+            )
+        axis.set_xticks(np.arange(len(folds)), [f.removeprefix("fold_") for f in folds])
+        axis.set_title(title)
+        axis.set_xlabel("test patient")
+    axes[0].axhline(
+        max_abs_rel, color="black", linestyle="--", linewidth=1, label=f"bar {max_abs_rel}"
+    )
+    axes[0].legend(fontsize=8)
+    figure.suptitle("Every method on every fold (methods_per_fold.csv)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
 
 
 def bootstrap_mean_ci(
