@@ -410,7 +410,7 @@ def sfm_reference_folds(wildcards):
 
 def fused_folds():
     """The study folds whose test videos are fused (the ``fuse`` jobs fuse the default
-    method's depths): every fold with a CT test video, when the study has that method."""
+    method's depths): every fold with a CT test video, if the study has that method."""
     if DEFAULT_METHOD not in study_section("methods"):
         return []
     return [p for p in study_section("folds") if fusion_metrics(p)]
