@@ -44,6 +44,7 @@ __all__ = [
     "completeness",
     "fuse",
     "fused_models",
+    "fused_models_wide",
     "fusion_evaluation",
     "fusion_grid",
     "in_vertex_order",
@@ -53,6 +54,7 @@ __all__ = [
     "mesh_arrays",
     "orient_toward_cameras",
     "plot_fusion",
+    "read_fold_fusions",
     "register_model",
     "score_model",
     "sfm_reference_mesh",
@@ -465,6 +467,21 @@ class FusionOutcome:
 
 
 TABLE_COLUMNS = ["video", "model", "metric", "value"]
+
+
+def read_fold_fusions(paths: list[os.PathLike]) -> pd.DataFrame:
+    """The ``fusion.csv`` of folds (rule ``fusion``: ``fold`` then :data:`TABLE_COLUMNS`) as
+    one long table."""
+    return pd.concat([pd.read_csv(path) for path in paths], ignore_index=True)
+
+
+def fused_models_wide(fusions: pd.DataFrame, metrics: list[str]) -> pd.DataFrame:
+    """The models of :func:`read_fold_fusions` (not the ``video`` rows): index ``(fold,
+    video, model)``, a column per metric of ``metrics`` that the table holds."""
+    models = fusions[(fusions["model"] != "video") & fusions["metric"].isin(metrics)]
+    return models.pivot_table(
+        index=["fold", "video", "model"], columns="metric", values="value", aggfunc="first"
+    )
 
 
 def camera_centres(cam_from_world: np.ndarray) -> np.ndarray:

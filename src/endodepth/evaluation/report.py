@@ -28,6 +28,7 @@ import trimesh  # noqa: E402
 
 from endodepth.evaluation.ct import read_first_registered_cloud  # noqa: E402
 from endodepth.evaluation.fold import load_truth_on_grid  # noqa: E402
+from endodepth.evaluation.fusion import fused_models_wide, read_fold_fusions  # noqa: E402
 from endodepth.evaluation.prediction import load_predictions  # noqa: E402
 from endodepth.training_data.sparse_video import load_sparse_grid, load_sparse_video  # noqa: E402
 
@@ -179,11 +180,7 @@ def fusion_table(folds: list[FoldFiles], fusions: list[Path]) -> str:
     summary = pd.concat([pd.read_csv(f.summary) for f in folds], ignore_index=True)
     per_frame = summary[(summary["evaluation"] == "ct") & (summary["metric"] == "residual_mm")]
     residual = per_frame.set_index("fold")["mean"].rename("per-frame CT residual mm")
-    fused = pd.concat([pd.read_csv(path) for path in fusions], ignore_index=True)
-    fused = fused[fused["metric"].isin(FUSION_COLUMNS) & (fused["model"] != "video")]
-    wide = fused.pivot_table(
-        index=["fold", "video", "model"], columns="metric", values="value", aggfunc="first"
-    )
+    wide = fused_models_wide(read_fold_fusions(fusions), list(FUSION_COLUMNS))
     wide = wide[[c for c in FUSION_COLUMNS if c in wide]].rename(columns=FUSION_COLUMNS)
     table = wide.reset_index().join(residual, on="fold")
     return _markdown(table)

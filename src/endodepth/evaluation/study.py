@@ -24,6 +24,7 @@ import trimesh  # noqa: E402
 from scipy.stats import wilcoxon  # noqa: E402
 
 from endodepth.evaluation.fold import FRAME_COLUMNS  # noqa: E402
+from endodepth.evaluation.fusion import fused_models_wide, read_fold_fusions  # noqa: E402
 from endodepth.evaluation.prediction import load_predictions  # noqa: E402
 from endodepth.evaluation.report import (  # noqa: E402
     QualitativeFiles,
@@ -224,13 +225,10 @@ def fused_models_table(
     bars = ["accuracy_ok", "completeness_ok", "completeness_above_sfm"]
     if not fusions:
         return pd.DataFrame(columns=[*columns, *bars])
-    long = pd.concat([pd.read_csv(path) for path in fusions], ignore_index=True)
+    long = read_fold_fusions(fusions)
     video = long[long["model"] == "video"]
     drift = video[video["metric"] == "depth_scaling_scale_cv"].set_index(["fold", "video"])
-    models = long[(long["model"] != "video") & long["metric"].isin(FUSION_METRICS)]
-    wide = models.pivot_table(
-        index=["fold", "video", "model"], columns="metric", values="value", aggfunc="first"
-    ).reindex(columns=list(FUSION_METRICS))
+    wide = fused_models_wide(long, list(FUSION_METRICS)).reindex(columns=list(FUSION_METRICS))
     wide = wide.reset_index().join(
         drift["value"].rename("depth_scaling_scale_cv"), on=["fold", "video"]
     )
