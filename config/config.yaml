@@ -58,13 +58,14 @@ sfm:
   max_step_ratio: 10.0
   fail_registered_fraction: 0.5
   on_quality_failure: warn
+  min_segment_frames: 10
 
 filter_points:
   methods: [statistical, triangulation_angle]
   neighbours: 20
   std_ratio: 2.0
   keep_fraction: 0.99
-  min_triangulation_angle_deg: 5.0
+  min_triangulation_parallax_px: 10.0
 
 visibility:
   range: 30

@@ -137,11 +137,15 @@ def test_triangulation_angle_is_the_widest_ray_pair():
     model = stereo_model(2.0, depths)
     expected = np.degrees(2 * np.arctan2(1.0, depths))  # outer cameras, symmetric about the point
     np.testing.assert_allclose(triangulation_angles(model), expected, rtol=1e-12)
+    parallax = 100.0 * np.radians(5.0)  # f = 100 px: the parallax of a 5-degree angle
     table = filter_points(
         model,
-        PointFilterOptions(methods=("triangulation_angle",), min_triangulation_angle_deg=5.0),
+        PointFilterOptions(
+            methods=("triangulation_angle",), min_triangulation_parallax_px=parallax
+        ),
     )
-    np.testing.assert_array_equal(table["inlier"], expected >= 5.0)
+    np.testing.assert_allclose(table["triangulation_parallax_px"], 100 * np.radians(expected))
+    np.testing.assert_array_equal(table["inlier"], expected >= 5.0 - 1e-9)
     assert table["inlier"].tolist() == [True, True, True, False]
 
 

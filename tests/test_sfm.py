@@ -12,7 +12,9 @@ from endodepth.camera import fov_mask
 from endodepth.geometry import invert, project, transform, umeyama
 from endodepth.training_data.sfm import (
     SfmError,
+    SfmModel,
     SfmOptions,
+    check_chosen,
     colmap_camera_params,
     feature_scale,
     normalise_contrast,
@@ -20,6 +22,7 @@ from endodepth.training_data.sfm import (
     quality_problems,
     read_model,
     reconstruct,
+    segment_rows,
 )
 from endodepth.training_data.sfm_figure import sfm_figure
 from endodepth.training_data.undistortion import read_undistorted, write_undistorted
@@ -224,3 +227,80 @@ def test_incremental_mapper_registers_the_video_with_the_fixed_camera(reconstruc
     assert path_error_percent(model, video) < 1.0
     with pytest.raises(ValueError, match="sfm.mapper"):
         SfmOptions(mapper="hierarchical")
+
+
+@pytest.fixture(scope="module")
+def split_reconstruction(tmp_path_factory):
+    """A video whose texture changes at frame 12 (the terrain rendered with another seed): no
+    frame matches across the change, so SfM gives two models."""
+    root = tmp_path_factory.mktemp("split")
+    first, second = render_terrain(FRAMES, seed=7), render_terrain(FRAMES, seed=8)
+    frames = np.concatenate([first.frames[:12], second.frames[12:]])
+    write_undistorted(root / "undistorted", enumerate(frames), LENS, fov_mask(CAMERA), 3)
+    folder = read_undistorted(root / "undistorted")
+    quality = reconstruct_folder(folder, root / "sfm", SfmOptions(attempts=1))
+    return read_model(root / "sfm"), quality, first, root / "sfm"
+
+
+def test_a_split_video_keeps_each_model_as_a_segment(split_reconstruction):
+    model, quality, video, folder = split_reconstruction
+    kept = quality[quality["segment"] >= 0].sort_values("segment")
+    assert list(kept["segment"]) == [0, 1] and kept["registered"].sum() == FRAMES
+    assert kept["chosen"].tolist() == [True, False]
+    assert (folder / "segments/1/points3D.bin").is_file()
+    np.testing.assert_array_equal(model.frame_index, np.arange(FRAMES))
+    halves = model.segment[:12], model.segment[12:]
+    assert len(set(halves[0])) == len(set(halves[1])) == 1 and halves[0][0] != halves[1][0]
+    assert model.points["point"].is_unique
+    frame_segment = model.segment[model.observations["frame_pos"].to_numpy()]
+    point_segment = model.points.set_index("point").loc[model.observations["point"], "segment"]
+    np.testing.assert_array_equal(frame_segment, point_segment.to_numpy())
+    for s in (0, 1):
+        part = SfmModel(
+            frame_index=model.frame_index[model.segment == s],
+            image_names=[],
+            cam_from_world=model.cam_from_world[model.segment == s],
+            K=model.K,
+            width=model.width,
+            height=model.height,
+            points=model.points,
+            observations=model.observations,
+        )
+        assert path_error_percent(part, video) < 1.0
+
+
+def test_joined_segments_reproject_onto_their_keypoints(split_reconstruction):
+    model, _, _, _ = split_reconstruction
+    xyz = model.points.set_index("point").loc[model.observations["point"], ["x", "y", "z"]]
+    frame_pos = model.observations["frame_pos"].to_numpy()
+    uv = np.empty((len(frame_pos), 2))
+    for j in np.unique(frame_pos):
+        rows = frame_pos == j
+        uv[rows] = project(transform(model.cam_from_world[j], xyz.to_numpy()[rows]), model.K)[0]
+    error = np.linalg.norm(uv - model.observations[["u", "v"]].to_numpy(), axis=1)
+    assert np.median(error) < 0.5 and np.percentile(error, 99) < 4.0
+
+
+def test_segments_are_the_chosen_attempts_models_by_size_then_first_frame():
+    table = pd.DataFrame(
+        {
+            "attempt": [0, 0, 1, 1, 1, 1],
+            "model": [0, 1, 0, 1, 2, 3],
+            "registered": [60, 30, 50, 9, 20, 25],
+            "first_frame": [0, 60, 40, 0, 90, 10],
+            "chosen": [False, False, True, False, False, False],
+        }
+    )
+    np.testing.assert_array_equal(segment_rows(table, 10), [-1, -1, 0, -1, 2, 1])
+    np.testing.assert_array_equal(segment_rows(table, 100), [-1, -1, 0, -1, -1, -1])
+    none = table.assign(chosen=False)
+    np.testing.assert_array_equal(segment_rows(none, 10), [-1] * 6)
+
+
+def test_the_failure_bar_counts_the_frames_of_every_segment(split_reconstruction):
+    _, quality, _, _ = split_reconstruction
+    options = SfmOptions(fail_registered_fraction=0.9)
+    check_chosen(quality, True, options, "split")  # 24 of 24 frames in two segments
+    alone = quality.assign(segment=segment_rows(quality, FRAMES))
+    with pytest.raises(SfmError, match="split: SfM registered 12 of 24 frames"):
+        check_chosen(alone, True, options, "split")

@@ -111,3 +111,22 @@ def test_sparse_flow_mask_drops_points_behind_the_other_camera(video):
     assert behind > 50
     np.testing.assert_allclose(moved.sparse_flow_mask(0, 2), expected, rtol=1e-6)
     np.testing.assert_allclose(video.sparse_flow_mask(0, 1), video.soft_mask(0), rtol=1e-6)
+
+
+def test_segments_round_trip_and_split_into_videos_of_their_own_frames(tmp_path, video):
+    segmented = replace(video, segment=np.array([0, 1, 1]))
+    save_sparse_video(tmp_path / "sparse", segmented)
+    loaded = load_sparse_video(tmp_path / "sparse")
+    np.testing.assert_array_equal(loaded.segment, [0, 1, 1])
+    first, second = loaded.segment_videos()
+    np.testing.assert_array_equal(first.frame_index, [4])
+    np.testing.assert_array_equal(second.frame_index, [7, 9])
+    np.testing.assert_array_equal(second.images, video.images[1:])
+    np.testing.assert_allclose(second.cam_from_world, video.cam_from_world[1:], atol=1e-12)
+    for j, k in [(0, 1), (1, 0)]:
+        np.testing.assert_allclose(
+            second.sparse_flow(j, k), video.sparse_flow(j + 1, k + 1), atol=1e-6
+        )
+        np.testing.assert_array_equal(second.soft_mask(j), video.soft_mask(j + 1))
+    assert set(second.points["point"]) == set(video.observations.query("frame_pos > 0")["point"])
+    assert video.segment_videos() == [video]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import warnings
 
 import numpy as np
@@ -14,7 +15,13 @@ from torch.utils.data import default_collate
 from endodepth.learning.model import FCDenseNet, ModelOptions, load_model
 from endodepth.learning.objectives import make_objective
 from endodepth.learning.pairs import PairDataset
-from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
+from endodepth.learning.training import (
+    TrainingOptions,
+    TrainingOutputs,
+    data_fingerprint,
+    pair_datasets,
+    train,
+)
 from endodepth.synthetic.surface_scene import make_video, surface_mesh
 from endodepth.training_data.sparse_video import load_sparse_video, save_sparse_video
 
@@ -124,6 +131,26 @@ def test_changed_options_do_not_resume(folders, tmp_path) -> None:
     assert list(history["epoch"]) == [0, 1]
 
 
+def test_changed_training_data_do_not_resume(folders, tmp_path) -> None:
+    """A new video or a rerun stage before training changes the sparse data: Snakemake reruns
+    the training, which must start over instead of returning the finished run's model."""
+    run(folders, tmp_path / "d")
+    before = weights(tmp_path / "d")
+    video = load_sparse_video(folders[1])
+    save_sparse_video(tmp_path / "changed", dataclasses.replace(video, images=255 - video.images))
+    history = train(
+        OPTIONS,
+        MODEL,
+        [folders[0], tmp_path / "changed"],
+        folders[2:],
+        TrainingOutputs.in_folder(tmp_path / "d"),
+    )
+    assert list(history["epoch"]) == [0, 1]
+    after = weights(tmp_path / "d")
+    assert any(not torch.equal(before[name], after[name]) for name in before)
+    assert data_fingerprint(folders[:2], folders[2:]) != data_fingerprint(folders[2:], folders[:2])
+
+
 def test_non_finite_loss_skips_the_step(folders, tmp_path) -> None:
     from endodepth.training_data.sparse_video import load_sparse_video
 
@@ -183,3 +210,19 @@ def test_photometric_training_resumes_with_its_pose_network(folders, tmp_path) -
     assert_same_weights(full["objective"], resumed["objective"])
     model = load_model(tmp_path / "full" / "model.pt")  # the depth network alone
     assert model(torch.zeros(1, 3, 32, 40)).shape == (1, 1, 32, 40)
+
+
+def test_pairs_of_a_segmented_video_stay_within_a_segment(folders, tmp_path) -> None:
+    video = load_sparse_video(folders[0])
+    segment = (np.arange(len(video)) >= 5).astype(np.int64)
+    save_sparse_video(tmp_path / "split", dataclasses.replace(video, segment=segment))
+    train_set, _ = pair_datasets(OPTIONS, [tmp_path / "split"], folders[2:])
+    assert [v.segment[0] for v in train_set.videos] == [0, 1]
+    first = {int(f): s for f, s in zip(video.frame_index, segment, strict=True)}
+    for index in range(200):
+        v, j, k = train_set.pair(index)
+        frames = train_set.videos[v].frame_index
+        assert first[int(frames[j])] == first[int(frames[k])]
+    whole = pair_datasets(OPTIONS, [folders[0]], folders[2:])[0]
+    pairs = [whole.pair(i) for i in range(200)]
+    assert any((j < 5) != (k < 5) for _, j, k in pairs)  # one segment: pairs cross frame 5

@@ -4,7 +4,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from endodepth.training_data.visibility import VisibilityOptions, smooth_visibility
+from endodepth.training_data.visibility import (
+    VisibilityOptions,
+    smooth_segment_visibility,
+    smooth_visibility,
+)
 
 
 def table_of(matrix: np.ndarray) -> pd.DataFrame:
@@ -57,3 +61,17 @@ def test_frame_outside_the_registered_frames_is_an_error():
         smooth_visibility(
             pd.DataFrame({"frame_pos": [5], "point": [0]}), 5, VisibilityOptions(range=3)
         )
+
+
+def test_segment_visibility_stays_within_each_segment():
+    seen = np.zeros((10, 2), dtype=bool)
+    seen[4, 0] = True  # segment 0 (frames 0..4): spreads to 1..4 only
+    seen[5, 1] = True  # segment 1 (frames 5..9): spreads to 5..7 only
+    segment = np.repeat([0, 1], 5)
+    smoothed = smooth_segment_visibility(table_of(seen), segment, VisibilityOptions(range=3))
+    expected = np.zeros((10, 2), dtype=bool)
+    expected[1:5, 0] = True
+    expected[5:8, 1] = True
+    np.testing.assert_array_equal(matrix_of(smoothed, (10, 2)), expected)
+    alone = smooth_visibility(table_of(seen), 10, VisibilityOptions(range=3))
+    assert matrix_of(alone, (10, 2))[5:, 0].any()  # without segments it would cross

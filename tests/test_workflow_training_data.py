@@ -1,7 +1,8 @@
 """End-to-end: the six training-data rules on a tiny rendered config, with the real pycolmap.
 
-Checks the outputs, that a new sheet row runs only its own chain, that a parameter change
-reruns its stage and what follows only, and that bad input (videos, frame folders, intrinsics
+Checks the outputs, that a video SfM splits in two goes on as two SfM segments, that a new
+sheet row runs only its own chain, that a parameter change reruns its stage and what follows
+only, and that bad input (videos, frame folders, intrinsics
 files, masks, segments) stops only its own jobs with a message naming the file and the cause
 (``--keep-going`` finishes the rest).
 """
@@ -29,6 +30,8 @@ CAMERAS = [
     "badmask\tdata/calib.mp4\t9\t6\t2.0\t\tdata/small_mask.png",
 ]
 
+FIGURE_AND_STATS = ["sparse_stats.tsv", "sfm_figure.png"]
+
 pytestmark = pytest.mark.slow
 
 
@@ -41,8 +44,10 @@ def workdir(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("workflow")
     (root / "data").mkdir()
     (root / "config").mkdir()
-    write_video(root / "data/v1.mp4", render_terrain(24, seed=7).frames, 10)
-    write_video(root / "data/v2.mp4", render_terrain(24, seed=8).frames, 10)
+    v1, v2 = render_terrain(24, seed=7).frames, render_terrain(24, seed=8).frames
+    write_video(root / "data/v1.mp4", v1, 10)
+    write_video(root / "data/v2.mp4", v2, 10)
+    write_video(root / "data/split.mp4", np.concatenate([v1[:12], v2[12:]]), 10)
     rng = np.random.default_rng(0)
     noise = rng.integers(0, 255, (8, 200, 240, 3), dtype=np.uint8)
     write_video(root / "data/noise.mp4", noise, 10)
@@ -61,10 +66,10 @@ def workdir(tmp_path_factory) -> Path:
     config |= {"videos": "config/videos.tsv", "folds": {"test": ["p1"], "validation": ["p2"]}}
     config["calibration"]["min_views"] = 6
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
-    write_sheet(root, ["v1\tp1\tcam1\tdata/v1.mp4\t\t", "v2\tp2\tcam1\tdata/v2.mp4\t\t"])
-    result = snakemake(
-        root, "results/videos/v1/sparse_stats.tsv", "results/videos/v1/sfm_figure.png"
-    )
+    rows = ["v1\tp1\tcam1\tdata/v1.mp4\t\t", "v2\tp2\tcam1\tdata/v2.mp4\t\t"]
+    write_sheet(root, [*rows, "split\tp1\tcam1\tdata/split.mp4\t\t"])
+    targets = [f"results/videos/{v}/{f}" for v in ["v1", "split"] for f in FIGURE_AND_STATS]
+    result = snakemake(root, *targets)
     assert result.returncode == 0, result.stderr[-3000:]
     return root
 
@@ -87,6 +92,33 @@ def test_outputs_logs_and_benchmarks(workdir):
         name = "cam1" if stage == "calibrate" else "v1"
         assert (workdir / f"logs/{stage}/{name}.log").is_file()
         assert (workdir / f"benchmarks/{stage}/{name}.tsv").is_file()
+
+
+def test_a_video_split_by_sfm_goes_on_as_two_segments(workdir):
+    """Frames 0-11 and 12-23 show differently textured terrain: COLMAP matches no frame across
+    and gives two models, each kept as an SfM segment (issue 10), not one of them dropped."""
+    video = workdir / "results/videos/split"
+    quality = pd.read_csv(video / "sfm_quality.tsv", sep="\t", keep_default_na=False)
+    kept = quality[quality["segment"] >= 0]
+    assert sorted(kept["segment"]) == [0, 1] and kept["registered"].sum() == 24
+    assert (video / "sfm/segments/1/images.bin").is_file()
+    sparse = load_sparse_video(video / "sparse")
+    np.testing.assert_array_equal(sparse.frame_index, np.arange(24))
+    assert len(set(sparse.segment[:12])) == len(set(sparse.segment[12:])) == 1
+    assert sparse.segment[0] != sparse.segment[12]
+    visibility = pd.read_parquet(video / "visibility.parquet")
+    segment_of_frame = pd.Series(sparse.segment, index=sparse.frame_index)
+    per_point = segment_of_frame.loc[visibility["frame"]].groupby(visibility["point"].values)
+    assert (per_point.nunique() == 1).all()  # smoothing never spreads across segments
+    points = pd.read_parquet(video / "points.parquet")
+    assert sorted(points["segment"].unique()) == [0, 1]
+    assert points.groupby("segment")["inlier"].sum().min() > 100
+    stats = pd.read_csv(video / "sparse_stats.tsv", sep="\t")
+    assert stats["segments"].item() == 2 and stats["registered_frames"].item() == 24
+    log = (workdir / "logs/sfm/split.log").read_text()
+    assert "fails the quality checks: registered 12/24 frames" in log
+    assert "kept 2 SfM segment(s) with 24 of 24 frames" in log
+    assert (video / "sfm_figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_parameter_change_reruns_its_stage_and_what_follows(workdir):

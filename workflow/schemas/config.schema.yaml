@@ -262,12 +262,17 @@ properties:
         minimum: 0
         maximum: 1
         default: 0.5
-        description: The video's job fails when the chosen model registers fewer frames than this fraction.
+        description: The video's job fails when its SfM segments (the chosen model and those kept by min_segment_frames) register fewer frames than this fraction.
       on_quality_failure:
         type: string
         enum: [warn, stop]
         default: warn
         description: When even the chosen model fails the quality checks above, warn (log and the report's SfM table show its problems) and go on with it, or stop the video's job with the reason.
+      min_segment_frames:
+        type: integer
+        minimum: 2
+        default: 10
+        description: When COLMAP splits the video into several models, each other model of the chosen model's attempt with at least this many registered frames is kept as an SfM segment (its own world frame and scale; training pairs stay within a segment). Set it above the video's length to keep the chosen model only.
   filter_points:
     type: object
     additionalProperties: false
@@ -295,12 +300,11 @@ properties:
         maximum: 1
         default: 0.99
         description: Photometric filter, fraction of a frame's points held by the window around the histogram mode.
-      min_triangulation_angle_deg:
+      min_triangulation_parallax_px:
         type: number
         minimum: 0
-        maximum: 180
-        default: 5.0
-        description: Triangulation-angle filter, a point is an outlier when the largest angle between two of its viewing rays is smaller (degrees).
+        default: 10.0
+        description: Triangulation-angle filter, a point is an outlier when its parallax (the largest angle between two of its viewing rays, in radians, times the focal length in pixels) is smaller. Its relative depth error is about the keypoint noise over the parallax, at any resolution (10 px is 3.8 degrees on the 152-px undistorted synthetic camera, 0.85 degrees on 677-px real frames). Chosen on the validation subject (docs/training-data.md).
   visibility:
     type: object
     additionalProperties: false

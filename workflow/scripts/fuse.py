@@ -1,5 +1,7 @@
 """Rule fuse: one test video's depths fused into a TSDF model and scored against CT."""
 
+import logging
+
 from endodepth.atomic import atomic_path
 from endodepth.evaluation.ct import read_landmarks, read_surface
 from endodepth.evaluation.fusion import FusionOptions, fusion_evaluation, plot_fusion, write_mesh
@@ -13,6 +15,17 @@ log_to(snakemake.log[0], f"fusion of {snakemake.input.predictions}")
 options = FusionOptions.from_config(snakemake.params.fusion)
 predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
+if len(video.segment_videos()) > 1:
+    # One fused model needs one world frame: the chosen SfM model's segment (0) only.
+    in_segment = video.segment == 0
+    logging.warning(
+        "%d SfM segments; fusing segment 0 (%d of %d frames)",
+        len(video.segment_videos()),
+        in_segment.sum(),
+        len(video),
+    )
+    video = video.frames(in_segment)
+    predictions = {name: values[in_segment] for name, values in predictions.items()}
 true_cam_from_ct = None
 if snakemake.input.truth:
     _, true_cam_from_ct = read_poses(f"{snakemake.input.truth[0]}/poses.parquet")

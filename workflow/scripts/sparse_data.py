@@ -34,6 +34,7 @@ video = build_sparse_video(
     visibility=pd.read_parquet(snakemake.input.visibility),
     options=options,
     divisor=size_divisor(snakemake.params.down_blocks),
+    segment=model.segment,
 )
 grid = network_grid(
     load_calibration(snakemake.input.calibration).camera,

@@ -190,8 +190,8 @@ def training_data_tables(
     calibrations: list[Path], sfm_quality: list[Path], sparse_stats: list[Path]
 ) -> str:
     """Markdown tables of the calibration, SfM quality (chosen model; its ``problems`` are the
-    warning of ``sfm.on_quality_failure: warn``, with a link to the video's SfM figure) and
-    sparse data."""
+    warning of ``sfm.on_quality_failure: warn``; the SfM segments kept and their frames; a link
+    to the video's SfM figure) and sparse data."""
     calibration_rows = []
     for path in calibrations:
         data = json.loads(path.read_text())
@@ -205,6 +205,8 @@ def training_data_tables(
         chosen = table[table["chosen"].astype(bool)] if "chosen" in table else table.tail(1)
         video = path.parent.name
         figure = f"[figure](../videos/{video}/sfm_figure.png)"
+        kept = table[table["segment"] >= 0] if "segment" in table else chosen
+        chosen = chosen.assign(segments=len(kept), segment_frames=int(kept["registered"].sum()))
         quality.append(chosen.assign(video=video, figure=figure))
     stats = [pd.read_csv(p, sep="\t").assign(video=p.parent.name) for p in sparse_stats]
     sections = [

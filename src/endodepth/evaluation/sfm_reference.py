@@ -131,9 +131,10 @@ def measure_sfm(
 
     ``options`` and ``point_filter`` default to the stages' defaults.
 
-    Returns ``frames, models, registered, path_error_percent`` (registered frames that the
-    reference also has), ``points, filtered_points`` (inliers of the point filter), the inliers of each of its
-    two default filters,
+    Returns ``frames, models, registered`` (by the chosen model), ``segments, segment_frames``
+    (the SfM segments kept and their frames), ``path_error_percent`` (of the chosen model's
+    frames that the reference also has), ``points, filtered_points`` (inliers of the point
+    filter, all segments), the inliers of each of its two default filters,
     ``mean_track_length, mean_reprojection_error_px, problems, sfm_s`` (wall seconds).
     """
     with tempfile.TemporaryDirectory(prefix="sfm-reference-") as work:
@@ -151,15 +152,18 @@ def measure_sfm(
         seconds = time.perf_counter() - start
         model = read_model(Path(work) / "sfm")
     chosen = quality[quality["chosen"]].iloc[0]
+    first = model.segment == 0
     common, at_model, at_reference = np.intersect1d(
-        model.frame_index, reference.frame_index, return_indices=True
+        model.frame_index[first], reference.frame_index, return_indices=True
     )
-    centres = invert(model.cam_from_world[at_model])[:, :3, 3]
+    centres = invert(model.cam_from_world[first][at_model])[:, :3, 3]
     points = filter_points(model, point_filter or PointFilterOptions())
     return {
         "frames": len(reference.image_names),
         "models": int(chosen["models"]),
-        "registered": len(model.frame_index),
+        "registered": int(first.sum()),
+        "segments": int(model.segment.max()) + 1,
+        "segment_frames": len(model.frame_index),
         "compared_frames": len(common),
         "path_error_percent": path_error_percent(centres, reference.centres[at_reference]),
         "points": len(points),

@@ -16,6 +16,7 @@ Every option is a field of :class:`TrainingOptions` (config section ``training:`
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import re
@@ -177,14 +178,45 @@ def _copy_atomic(source: Path, path: Path) -> None:
         shutil.copyfile(source, tmp)
 
 
-def _load_videos(folders: Sequence[str | Path]) -> list[SparseVideo]:
-    return [load_sparse_video(folder) for folder in folders]
+def _load_videos(folders: Sequence[str | Path]) -> tuple[list[SparseVideo], list[str]]:
+    """The videos of ``folders`` split into their SfM segments (pairs stay within one), and
+    a name for each."""
+    videos, names = [], []
+    for folder in folders:
+        segments = load_sparse_video(folder).segment_videos()
+        videos += segments
+        names += (
+            [str(folder)]
+            if len(segments) == 1
+            else [f"{folder} segment {s}" for s in range(len(segments))]
+        )
+    return videos, names
 
 
-def _compatible(saved: dict, options: TrainingOptions, model_config: ModelOptions) -> bool:
+def _compatible(
+    saved: dict, options: TrainingOptions, model_config: ModelOptions, data: str
+) -> bool:
     current = {k: v for k, v in options.to_dict().items() if k not in RESUMABLE_CHANGES}
     previous = {k: v for k, v in saved["options"].items() if k not in RESUMABLE_CHANGES}
-    return previous == current and saved["model"] == model_config.to_dict()
+    same_data = saved.get("data") == data
+    return previous == current and saved["model"] == model_config.to_dict() and same_data
+
+
+def data_fingerprint(
+    training_folders: Sequence[str | Path], validation_folders: Sequence[str | Path]
+) -> str:
+    """SHA-256 over the files of the training, then the validation sparse-data folders, in
+    order: a checkpoint resumes only on the data it was trained on (after a video was added or
+    a stage before training reran, Snakemake reruns ``train``, which must then start over)."""
+    digest = hashlib.sha256()
+    for role, folders in (("training", training_folders), ("validation", validation_folders)):
+        for folder in map(Path, folders):
+            digest.update(role.encode())
+            for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+                with path.open("rb") as file:
+                    content = hashlib.file_digest(file, "sha256").digest()
+                digest.update(path.relative_to(folder).as_posix().encode() + content)
+    return digest.hexdigest()
 
 
 def pair_datasets(
@@ -193,23 +225,25 @@ def pair_datasets(
     validation_folders: Sequence[str | Path],
 ) -> tuple[PairDataset, PairDataset]:
     """The training pairs (seed ``seed``, augmented) and the validation pairs (``seed + 1``)."""
+    train_videos, train_names = _load_videos(training_folders)
+    val_videos, val_names = _load_videos(validation_folders)
     train_set = PairDataset(
-        _load_videos(training_folders),
+        train_videos,
         options.frame_interval,
         options.min_points,
         options.seed,
         options.augment,
-        names=[str(f) for f in training_folders],
+        names=train_names,
         targets=options.objective == "photometric",
         third=options.objective == "photometric" and options.min_reprojection,
     )
     val_set = PairDataset(
-        _load_videos(validation_folders),
+        val_videos,
         options.frame_interval,
         options.min_points,
         options.seed + 1,
         augment=False,
-        names=[str(f) for f in validation_folders],
+        names=val_names,
         targets=options.objective == "photometric",
         third=options.objective == "photometric" and options.min_reprojection,
     )
@@ -381,6 +415,7 @@ class Trainer:
         outputs: TrainingOutputs,
     ) -> None:
         self.options, self.model_config, self.outputs = options, model_config, outputs
+        self.data = data_fingerprint(training_folders, validation_folders)
         self.device = resolve_device(options.device)
         train_set, val_set = pair_datasets(options, training_folders, validation_folders)
         self.model = initial_model(model_config, options, self.device)
@@ -406,13 +441,14 @@ class Trainer:
         self.progress = Progress(options.log_every_s)
 
     def resume(self) -> None:
-        """Restore the state of ``outputs.checkpoint`` if it was written with these options."""
+        """Restore the state of ``outputs.checkpoint`` if it was written with these options,
+        network and training data (:func:`data_fingerprint`)."""
         path = self.outputs.checkpoint
         if not path.is_file():
             return
         saved = torch.load(path, map_location=self.device, weights_only=True)
-        if not _compatible(saved, self.options, self.model_config):
-            log.info("ignoring %s: it was written with other options", path)
+        if not _compatible(saved, self.options, self.model_config, self.data):
+            log.info("ignoring %s: it was written with other options or training data", path)
             return
         self.objective.load_state_dict(saved["objective"])
         self.optimizer.load_state_dict(saved["optimizer"])
@@ -530,6 +566,7 @@ class Trainer:
             "scheduler": self.scheduler.state_dict(),
             "scaler": self.scaler.state_dict(),
             "options": self.options.to_dict(),
+            "data": self.data,
             "history": pd.DataFrame(self.history).to_dict("list"),
         }
         _save_atomic(last, self.outputs.checkpoint)

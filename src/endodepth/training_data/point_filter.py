@@ -4,19 +4,23 @@ Three filters, each giving a per-point inlier flag, combined by logical AND:
 
 - ``statistical`` (default): Open3D's statistical outlier removal, a point is an outlier when its
   mean distance to its ``neighbours`` nearest points exceeds the cloud's mean of that distance by
-  more than ``std_ratio`` standard deviations.
+  more than ``std_ratio`` standard deviations (per SfM segment: each has its own world frame).
 - ``photometric`` (the authors' released code): with a light at the camera, the brightness of a
   surface point falls with the square of its depth, so ``a = z^2 V`` (``V``: HSV value of the
   bilateral-filtered frame at the point) is roughly constant within a frame. Per frame the
   window of ``a`` around its histogram mode holding ``keep_fraction`` of the frame's points
   marks the others as flagged; a point is an outlier when flagged in at least half of the
   frames that see it.
-- ``triangulation_angle`` (default, not in the paper): a point is an outlier when the largest
-  angle between the viewing rays of the frames that observe it is below
-  ``min_triangulation_angle_deg``. The
-  depth of a point seen under a small angle is poorly constrained (relative depth error about the
-  keypoint noise in radians over the angle), and with forward camera motion these points carry
-  most of the error of the sparse flow to distant frames (docs/training-data.md).
+- ``triangulation_angle`` (default, not in the paper): a point is an outlier when its
+  *parallax*, the largest angle between the viewing rays of the frames that observe it times the
+  focal length in pixels (``f * angle``, about the largest image displacement its views give),
+  is below ``min_triangulation_parallax_px``. The depth of a point seen under a small angle is
+  poorly constrained: its relative depth error is about the keypoint noise over the parallax
+  (noise in pixels over ``f`` is the noise in radians), so one pixel limit means one depth
+  precision at any image resolution, where one angle would not (10 px is 3.8 degrees on the
+  152-px undistorted synthetic camera, 0.85 degrees on the 677-px real sinus frames). With
+  forward camera motion these points carry most of the error of the sparse flow to distant
+  frames (docs/training-data.md).
 
 Points are never dropped here: the table keeps every point with its flags.
 """
@@ -59,7 +63,7 @@ class PointFilterOptions(StageOptions):
     neighbours: int = 20
     std_ratio: float = 2.0
     keep_fraction: float = 0.99
-    min_triangulation_angle_deg: float = 5.0
+    min_triangulation_parallax_px: float = 10.0
 
 
 def statistical_inliers(xyz: np.ndarray, neighbours: int, std_ratio: float) -> np.ndarray:
@@ -153,9 +157,10 @@ def filter_points(
 ) -> pd.DataFrame:
     """The points table of ``model`` with one inlier flag per filter and their AND ``inlier``.
 
-    Columns: ``point, x, y, z, track_length, error_px, triangulation_angle_deg,
-    inlier_statistical, inlier_photometric, inlier_triangulation_angle, inlier``; a filter not
-    in ``options.methods`` flags every point as an inlier. ``read_image`` (undistorted frame of
+    Columns: ``point, x, y, z, track_length, error_px, segment, triangulation_angle_deg,
+    triangulation_parallax_px, inlier_statistical, inlier_photometric,
+    inlier_triangulation_angle, inlier``; a filter not in ``options.methods`` flags every point
+    as an inlier. ``read_image`` (undistorted frame of
     an image name) is needed by the photometric filter only.
     """
     methods = options.methods
@@ -165,12 +170,16 @@ def filter_points(
     points = model.points.copy()
     xyz = points[["x", "y", "z"]].to_numpy(np.float64)
     points["triangulation_angle_deg"] = triangulation_angles(model)
-    every = np.ones(len(points), dtype=bool)
-    points["inlier_statistical"] = (
-        statistical_inliers(xyz, options.neighbours, options.std_ratio)
-        if "statistical" in methods
-        else every
+    points["triangulation_parallax_px"] = model.K[0, 0] * np.radians(
+        points["triangulation_angle_deg"].to_numpy()
     )
+    every = np.ones(len(points), dtype=bool)
+    points["inlier_statistical"] = every.copy()
+    if "statistical" in methods:
+        for _, rows in points.groupby("segment").indices.items():
+            points.loc[points.index[rows], "inlier_statistical"] = statistical_inliers(
+                xyz[rows], options.neighbours, options.std_ratio
+            )
     if "photometric" in methods:
         if read_image is None:
             raise ValueError("the photometric filter needs the undistorted frames (read_image)")
@@ -178,7 +187,7 @@ def filter_points(
     else:
         points["inlier_photometric"] = every
     points["inlier_triangulation_angle"] = (
-        points["triangulation_angle_deg"].to_numpy() >= options.min_triangulation_angle_deg
+        points["triangulation_parallax_px"].to_numpy() >= options.min_triangulation_parallax_px
         if "triangulation_angle" in methods
         else every
     )

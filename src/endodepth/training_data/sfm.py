@@ -16,6 +16,13 @@ number of times. Every model of every attempt is a candidate; the best by the ch
 one fails the checks the job stops or goes on with the problems in the quality table
 (``on_quality_failure``).
 
+Segments: texture-poor or fast passages split a video into several models. The other models of
+the chosen model's attempt that register at least ``min_segment_frames`` frames are kept as
+*SfM segments* (the authors trained on segments too). The chosen model is segment 0, in the
+output folder itself; segment ``s`` is in ``segments/<s>/`` under it, numbered by first frame.
+Each segment has its own world frame and scale; :func:`read_model` reads them all into one
+:class:`SfmModel` whose ``segment`` array says which frame belongs to which.
+
 Reproducibility (``deterministic``, the default): COLMAP gives the same model for the same frames
 only on one thread. With more, feature extraction numbers the images in the order the threads
 finish them, matching and two-view verification vary with the order in which the threads meet
@@ -52,6 +59,7 @@ __all__ = [
     "SfmModel",
     "SfmOptions",
     "QUALITY_FAILURE_ACTIONS",
+    "check_chosen",
     "colmap_camera_params",
     "feature_mask",
     "feature_scale",
@@ -61,6 +69,7 @@ __all__ = [
     "quality_problems",
     "read_model",
     "reconstruct",
+    "segment_rows",
 ]
 
 log = logging.getLogger(__name__)
@@ -106,6 +115,7 @@ class SfmOptions(StageOptions):
     max_step_ratio: float = 10.0
     fail_registered_fraction: float = 0.5
     on_quality_failure: str = "warn"
+    min_segment_frames: int = 10
 
     def __post_init__(self) -> None:
         if self.mapper not in MAPPERS:
@@ -119,16 +129,19 @@ class SfmOptions(StageOptions):
 
 @dataclass(frozen=True)
 class SfmModel:
-    """A COLMAP model in the library's conventions, its images sorted by frame index.
+    """A COLMAP model (or the segments of one video) in the library's conventions, its images
+    sorted by frame index.
 
     Attributes:
         frame_index: ``(N,)`` int64 video frame index of each registered image.
+        segment: ``(N,)`` int64 SfM segment of each image (0: the chosen model). Poses and
+            points of two segments are in different world frames and scales.
         image_names: the N image names.
         cam_from_world: ``(N, 4, 4)`` float64 world-to-camera poses.
         K: ``(3, 3)`` pinhole matrix, OpenCV pixels.
         width, height: image size.
-        points: table ``point, x, y, z, track_length, error_px`` (track_length: registered frames
-            observing the point).
+        points: table ``point, x, y, z, track_length, error_px, segment`` (track_length:
+            registered frames observing the point; segment: its SfM segment).
         observations: table ``frame_pos, point, u, v``: the SfM visibility, with the measured
             keypoint position in OpenCV pixels.
     """
@@ -141,6 +154,18 @@ class SfmModel:
     height: int
     points: pd.DataFrame
     observations: pd.DataFrame
+    segment: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        """One segment (0) where ``segment`` or the points' ``segment`` column is not given."""
+        if self.segment is None:
+            object.__setattr__(self, "segment", np.zeros(len(self.frame_index), dtype=np.int64))
+        if "segment" not in self.points:
+            object.__setattr__(self, "points", self.points.assign(segment=0))
+
+
+SEGMENTS_FOLDER = "segments"
+"""Sub-folder of an SfM output folder holding the segments after the first (``segments/<s>/``)."""
 
 
 def colmap_camera_params(K: np.ndarray) -> list[float]:
@@ -320,9 +345,12 @@ def model_quality(reconstruction: pycolmap.Reconstruction, frames: int, scale: f
     registered = reconstruction.num_reg_images()
     points = reconstruction.num_points3D()
     error = reconstruction.compute_mean_reprojection_error() if points else float("inf")
+    indices = [int(Path(reconstruction.image(i).name).stem) for i in reconstruction.reg_image_ids()]
     return {
         "frames": frames,
         "registered": registered,
+        "first_frame": min(indices, default=-1),
+        "last_frame": max(indices, default=-1),
         "registered_fraction": registered / max(frames, 1),
         "points": points,
         "mean_track_length": reconstruction.compute_mean_track_length() if points else 0.0,
@@ -392,10 +420,12 @@ def reconstruct(
     Returns the quality table, one row per model of each attempt (``attempt, seed, model,
     models``, the figures of :func:`model_quality`, ``problems``, the wall seconds
     ``extraction_s`` (contrast normalisation and features), ``matching_s``, ``features_s``
-    (the two), ``mapping_s`` (this attempt), ``sfm_s`` (all),
-    ``chosen``; an attempt without a model has one row with ``model`` -1). Raises
-    :class:`SfmError` naming ``source`` when the chosen model registers fewer than
-    ``fail_registered_fraction`` of the frames, or fails the checks with
+    (the two), ``mapping_s`` (this attempt), ``sfm_s`` (all), ``chosen``, ``segment``: the
+    model's SfM segment, -1 when not kept; an attempt without a model has one row with
+    ``model`` -1). The other models of the chosen model's attempt with at least
+    ``min_segment_frames`` frames are written as segments (:func:`segment_rows`). Raises
+    :class:`SfmError` naming ``source`` when the segments register fewer than
+    ``fail_registered_fraction`` of the frames, or the chosen model fails the checks with
     ``on_quality_failure: stop``; with ``warn`` its problems are logged as a warning and stay
     in its row. ``threads`` is used by extraction, matching and mapping unless
     ``options.deterministic`` asks for one thread.
@@ -407,7 +437,8 @@ def reconstruct(
         raise FileExistsError(f"{output_folder} exists already; remove it to reconstruct again")
     output_folder.parent.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
-    best, best_row = None, -1
+    best_row = -1
+    attempts: list[dict[int, pycolmap.Reconstruction]] = []
     with tempfile.TemporaryDirectory(prefix="sfm-", dir=output_folder.parent) as work:
         database = Path(work) / "database.db"
         start = time.perf_counter()
@@ -432,6 +463,7 @@ def reconstruct(
                 database, feature_folder, Path(work) / f"attempt{attempt}", options, seed, threads
             )
             mapping_s = time.perf_counter() - start
+            attempts.append(models)
             candidates = sorted(models.items()) or [(-1, pycolmap.Reconstruction())]
             scale = feature_scale(
                 *Image.open(feature_folder / image_names[0]).size, options.max_image_size
@@ -458,30 +490,55 @@ def reconstruct(
                     problems or "accepted",
                 )
                 if index >= 0 and (
-                    best is None or preference(rows[-1]) > preference(rows[best_row])
+                    best_row < 0 or preference(rows[-1]) > preference(rows[best_row])
                 ):
-                    best, best_row = model, len(rows) - 1
+                    best_row = len(rows) - 1
                 passed |= index >= 0 and not problems
             if passed:
                 break
     table = pd.DataFrame(rows)
     table["sfm_s"] = features_s + table.groupby("attempt")["mapping_s"].first().sum()
     table["chosen"] = np.arange(len(table)) == best_row
-    _check_chosen(table, best is not None, options, source)
+    table["segment"] = segment_rows(table, options.min_segment_frames)
+    check_chosen(table, best_row >= 0, options, source)
     partial = output_folder.with_name(output_folder.name + ".tmp")
     shutil.rmtree(partial, ignore_errors=True)
-    partial.mkdir()
-    best.write(partial)
+    for row in table[table["segment"] >= 0].itertuples():
+        folder = partial / SEGMENTS_FOLDER / str(row.segment) if row.segment else partial
+        folder.mkdir(parents=True)
+        attempts[row.attempt][row.model].write(folder)
     partial.rename(output_folder)
     return table
 
 
-def _check_chosen(table: pd.DataFrame, found: bool, options: SfmOptions, source: str) -> None:
-    """Stop (:class:`SfmError`) or warn about the chosen model's problems."""
+def segment_rows(table: pd.DataFrame, min_frames: int) -> np.ndarray:
+    """SfM segment of each row of a quality table (-1: not kept): the chosen model is 0, the
+    other models of its attempt with at least ``min_frames`` registered frames follow in the
+    order of their first frame."""
+    segment = np.full(len(table), -1, dtype=np.int64)
+    if not table["chosen"].any():
+        return segment
+    chosen = np.flatnonzero(table["chosen"])[0]
+    others = np.flatnonzero(
+        (table["attempt"] == table["attempt"].iloc[chosen])
+        & (table["model"] >= 0)
+        & (table["registered"] >= min_frames)
+        & ~table["chosen"]
+    )
+    segment[chosen] = 0
+    order = others[np.argsort(table["first_frame"].to_numpy()[others], kind="stable")]
+    segment[order] = np.arange(1, len(order) + 1)
+    return segment
+
+
+def check_chosen(table: pd.DataFrame, found: bool, options: SfmOptions, source: str) -> None:
+    """Stop (:class:`SfmError`) when the kept segments of a quality table hold fewer than
+    ``fail_registered_fraction`` of the frames, or warn about (or stop at) the chosen model's
+    problems; ``found``: whether any attempt gave a model."""
     frames = int(table["frames"].iloc[0])
     chosen = table[table["chosen"]].iloc[0] if found else None
-    if chosen is None or chosen["registered_fraction"] < options.fail_registered_fraction:
-        registered = 0 if chosen is None else int(chosen["registered"])
+    registered = int(table.loc[table["segment"] >= 0, "registered"].sum())
+    if chosen is None or registered < options.fail_registered_fraction * frames:
         raise SfmError(
             f"{source}: SfM registered {registered} of {frames} frames in "
             f"{options.attempts} attempts, at least {options.fail_registered_fraction:.0%} are "
@@ -490,9 +547,11 @@ def _check_chosen(table: pd.DataFrame, found: bool, options: SfmOptions, source:
             "denser frame step)"
         )
     if chosen["problems"]:
+        segments = int((table["segment"] >= 0).sum())
         message = (
             f"{source}: the best of {len(table)} SfM models (attempt {chosen['attempt']}, model "
-            f"{chosen['model']}) fails the quality checks: {chosen['problems']}"
+            f"{chosen['model']}) fails the quality checks: {chosen['problems']}; kept "
+            f"{segments} SfM segment(s) with {registered} of {frames} frames"
         )
         if options.on_quality_failure == "stop":
             raise SfmError(
@@ -502,11 +561,62 @@ def _check_chosen(table: pd.DataFrame, found: bool, options: SfmOptions, source:
 
 
 def read_model(folder: str | Path) -> SfmModel:
-    """Read a COLMAP model folder written by :func:`reconstruct` into library conventions.
+    """Read an SfM output folder written by :func:`reconstruct` into library conventions: the
+    model in ``folder`` and its segments in ``segments/<s>/`` as one :class:`SfmModel`.
 
+    Frames are sorted by frame index over all segments, point ids of segment ``s`` are offset
+    past those of the segments before it, so that ``point`` stays a key of the whole video.
     Image names must be ``<frame index>.png``; keypoints are shifted by -0.5 px to OpenCV pixels.
     """
     folder = Path(folder)
+    segments = sorted((folder / SEGMENTS_FOLDER).glob("*"), key=lambda path: int(path.name))
+    parts = [_read_one_model(folder)] + [_read_one_model(path) for path in segments]
+    if len(parts) == 1:
+        return parts[0]
+    return _join_segments(parts, folder)
+
+
+def _join_segments(parts: list[SfmModel], folder: Path) -> SfmModel:
+    """One :class:`SfmModel` of the segments ``parts`` (segment ``s`` = ``parts[s]``)."""
+    if len({(p.width, p.height, tuple(p.K.ravel())) for p in parts}) != 1:
+        raise ValueError(f"{folder}: the SfM segments have different cameras")
+    frame_index = np.concatenate([p.frame_index for p in parts])
+    if len(np.unique(frame_index)) != len(frame_index):
+        raise ValueError(f"{folder}: a frame is registered in two SfM segments")
+    order = np.argsort(frame_index, kind="stable")
+    position = np.empty(len(order), dtype=np.int64)
+    position[order] = np.arange(len(order))
+    first_pos = np.cumsum([0] + [len(p.frame_index) for p in parts])
+    point_offset = np.cumsum(
+        [0] + [int(p.points["point"].to_numpy().max(initial=-1)) + 1 for p in parts]
+    )
+    points, observations = [], []
+    for s, part in enumerate(parts):
+        points.append(part.points.assign(point=part.points["point"] + point_offset[s], segment=s))
+        observations.append(
+            part.observations.assign(
+                frame_pos=position[part.observations["frame_pos"].to_numpy() + first_pos[s]],
+                point=part.observations["point"] + point_offset[s],
+            )
+        )
+    names = [name for p in parts for name in p.image_names]
+    return SfmModel(
+        frame_index=frame_index[order],
+        image_names=[names[i] for i in order],
+        cam_from_world=np.concatenate([p.cam_from_world for p in parts])[order],
+        K=parts[0].K,
+        width=parts[0].width,
+        height=parts[0].height,
+        points=pd.concat(points, ignore_index=True),
+        observations=pd.concat(observations, ignore_index=True).sort_values(
+            ["frame_pos", "point"], ignore_index=True
+        ),
+        segment=np.repeat(np.arange(len(parts)), np.diff(first_pos))[order],
+    )
+
+
+def _read_one_model(folder: Path) -> SfmModel:
+    """One COLMAP model folder (without its segments)."""
     if not (folder / "cameras.bin").is_file() and not (folder / "cameras.txt").is_file():
         raise FileNotFoundError(f"{folder} holds no COLMAP model; rerun the sfm stage")
     reconstruction = pycolmap.Reconstruction(folder)

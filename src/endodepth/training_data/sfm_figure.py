@@ -1,7 +1,8 @@
 """A figure of one video's SfM for a person to look at: camera path, sparse cloud, sparse depth.
 
 Top row: the sparse cloud (grey) and the camera path (coloured by frame, start marked) seen along
-the cloud's principal axes (a top view: axes 1-2; a side view: axes 1-3). Bottom row: a few
+the cloud's principal axes (a top view: axes 1-2; a side view: axes 1-3), of the chosen model
+(SfM segment 0; the other segments have their own world frames). Bottom row: a few
 registered frames spread over the video with the SfM points they observe, coloured by z-depth
 (blue near, red far; one colour scale per frame). The title gives the figures of the chosen row
 of ``sfm_quality.tsv`` and, in red, its problems (the warning of ``on_quality_failure: warn``).
@@ -45,9 +46,11 @@ def sfm_figure(
     ``chosen`` is the chosen row of the quality table (``sfm_quality.tsv``).
     """
     xyz = model.points[["x", "y", "z"]].to_numpy(np.float64)
-    centres = invert(model.cam_from_world)[:, :3, 3]
-    low, high = np.percentile(xyz, [1, 99], axis=0) if len(xyz) else (0, 0)
-    shown = xyz[np.all((xyz >= low) & (xyz <= high), axis=1)]
+    first = model.segment == 0
+    centres = invert(model.cam_from_world[first])[:, :3, 3]
+    cloud_0 = xyz[model.points["segment"].to_numpy() == 0]
+    low, high = np.percentile(cloud_0, [1, 99], axis=0) if len(cloud_0) else (0, 0)
+    shown = cloud_0[np.all((cloud_0 >= low) & (cloud_0 <= high), axis=1)]
     axes3 = _principal_axes(np.vstack([shown, centres]))
     figure = plt.figure(figsize=(4 * frames, 8.5), layout="constrained")
     grid = figure.add_gridspec(2, frames)
@@ -57,7 +60,7 @@ def sfm_figure(
         plot.scatter(cloud[:, a], cloud[:, b], s=1, c="0.6", linewidths=0)
         plot.plot(path_2d[:, a], path_2d[:, b], "-", c="k", lw=0.8)
         dots = plot.scatter(
-            path_2d[:, a], path_2d[:, b], s=10, c=model.frame_index, cmap="viridis", zorder=3
+            path_2d[:, a], path_2d[:, b], s=10, c=model.frame_index[first], cmap="viridis", zorder=3
         )
         plot.scatter(*path_2d[0, [a, b]], s=60, marker="*", c="r", zorder=4, label="first frame")
         plot.set_aspect("equal", adjustable="datalim")
@@ -72,7 +75,8 @@ def sfm_figure(
         plot.imshow(read_image(model.image_names[j]))
         dots = plot.scatter(observed["u"], observed["v"], s=4, c=depth, cmap="jet", linewidths=0)
         figure.colorbar(dots, ax=plot, label="SfM z-depth", shrink=0.7)
-        plot.set_title(f"frame {model.frame_index[j]}: {len(observed)} points")
+        segment = f" (SfM segment {model.segment[j]})" if model.segment.max() else ""
+        plot.set_title(f"frame {model.frame_index[j]}{segment}: {len(observed)} points")
         plot.axis("off")
     summary = (
         f"{title}: {int(chosen['registered'])}/{int(chosen['frames'])} frames registered "
@@ -80,6 +84,11 @@ def sfm_figure(
         f"points, track length {chosen['mean_track_length']:.1f}, reprojection error "
         f"{chosen['mean_reprojection_error_px']:.2f} px"
     )
+    if model.segment.max():
+        summary += (
+            f"; {model.segment.max() + 1} SfM segments with {len(model.frame_index)} frames "
+            "(top: segment 0)"
+        )
     figure.suptitle(summary, fontsize=13)
     problems = chosen["problems"] if isinstance(chosen["problems"], str) else ""
     if problems:

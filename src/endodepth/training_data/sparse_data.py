@@ -164,6 +164,7 @@ def build_sparse_video(
     visibility: pd.DataFrame,
     options: SparseDataOptions,
     divisor: int,
+    segment: np.ndarray | None = None,
 ) -> SparseVideo:
     """The :class:`SparseVideo` of one video at the training resolution ``options.height x
     options.width``.
@@ -181,6 +182,7 @@ def build_sparse_video(
             point from) or ``"smoothed"`` (frames it is visible in after smoothing).
         divisor: ``options.height`` and ``options.width`` must be multiples of it (the
             network's, :func:`endodepth.learning.model.size_divisor`).
+        segment: ``(N,)`` SfM segment of each registered frame (default: all 0).
     """
     height, width = options.height, options.width
     if height % divisor or width % divisor:
@@ -220,6 +222,7 @@ def build_sparse_video(
         cam_from_world=np.asarray(cam_from_world, dtype=np.float64),
         points=table,
         observations=observations,
+        segment=segment,
     )
 
 
@@ -245,6 +248,7 @@ def sparse_statistics(video: SparseVideo, sfm_points: int) -> dict:
     valid_percent = 100.0 * distinct.to_numpy() / (video.height * video.width)
     return {
         "registered_frames": len(video),
+        "segments": len(np.unique(video.segment)),
         "sfm_points": sfm_points,
         "points": len(video.points),
         "projected_points_per_image_mean": float(per_frame.mean()),

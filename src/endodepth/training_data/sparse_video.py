@@ -4,13 +4,17 @@ A ``SparseVideo`` holds, at training resolution, the registered frames of a vide
 poses, the filtered SfM points and the smoothed point visibility. From these it forms, for any
 frame pair (j, k), the sparse depth map Z^s_j (eq. 3), the sparse soft mask M_j (eq. 5) and the
 sparse flow map F^s_{j,k} (eq. 4). Frames are addressed by their position ``j`` in the list of
-registered frames (``frame_index[j]`` is the frame's index in the video).
+registered frames (``frame_index[j]`` is the frame's index in the video). A video that SfM split
+into segments (``endodepth.training_data.sfm``) holds the frames of all of them, ``segment[j]``
+naming each frame's; depth and soft masks are per frame, but a flow (and a pair) needs two frames
+of one segment: :meth:`SparseVideo.segment_videos` splits the video into one per segment.
 
 On disk (one folder per video, written by the ``sparse_data`` stage)::
 
     camera.json         pinhole camera at training resolution (endodepth.camera format)
     grid.json           raw -> undistorted -> cropped -> training grid (endodepth.grid format)
-    frames.parquet      frame_pos, frame, qw, qx, qy, qz, tx, ty, tz   (endodepth.poses table)
+    frames.parquet      frame_pos, frame, segment, qw, qx, qy, qz, tx, ty, tz
+                                                                      (endodepth.poses table)
     points.parquet      point, x, y, z, track_length, weight          (world frame, SfM units)
     observations.parquet frame_pos, point, u, v, depth                (smoothed visibility, inside
                                                                        the mask, depth > 0)
@@ -60,6 +64,8 @@ class SparseVideo:
         observations: table with columns ``frame_pos, point, u, v, depth``: point ``point`` counts
             as visible in registered frame ``frame_pos``, where it projects to ``(u, v)`` at z-depth
             ``depth``.
+        segment: ``(N,)`` int SfM segment of each frame (default: all 0); the poses and points of
+            two segments are in different world frames.
     """
 
     images: np.ndarray
@@ -69,6 +75,7 @@ class SparseVideo:
     cam_from_world: np.ndarray
     points: pd.DataFrame
     observations: pd.DataFrame
+    segment: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n, h, w = self.images.shape[:3]
@@ -76,6 +83,34 @@ class SparseVideo:
             raise ValueError(f"mask shape {self.mask.shape} does not match images {(h, w)}")
         if len(self.frame_index) != n or self.cam_from_world.shape != (n, 4, 4):
             raise ValueError(f"need {n} frame indices and (N, 4, 4) poses for {n} images")
+        if self.segment is None:
+            object.__setattr__(self, "segment", np.zeros(n, dtype=np.int64))
+        if len(self.segment) != n:
+            raise ValueError(f"need {n} segments for {n} images, got {len(self.segment)}")
+
+    def segment_videos(self) -> list[SparseVideo]:
+        """One :class:`SparseVideo` per SfM segment, in segment order (``[self]`` for one)."""
+        if np.all(self.segment == self.segment[0]):
+            return [self]
+        return [self.frames(self.segment == s) for s in np.unique(self.segment)]
+
+    def frames(self, selected: np.ndarray) -> SparseVideo:
+        """The video of the frames ``selected: (N,)`` bool, with their observations and points."""
+        keep = np.flatnonzero(selected)
+        position = np.full(len(self), -1, dtype=np.int64)
+        position[keep] = np.arange(len(keep))
+        observed = self.observations[selected[self.observations["frame_pos"].to_numpy()]]
+        observed = observed.assign(frame_pos=position[observed["frame_pos"].to_numpy()])
+        return SparseVideo(
+            images=self.images[keep],
+            mask=self.mask,
+            K=self.K,
+            frame_index=self.frame_index[keep],
+            cam_from_world=self.cam_from_world[keep],
+            points=self.points[self.points["point"].isin(observed["point"])],
+            observations=observed.reset_index(drop=True),
+            segment=self.segment[keep],
+        )
 
     @property
     def height(self) -> int:
@@ -175,6 +210,7 @@ def save_sparse_video(folder: str | Path, video: SparseVideo) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     write_camera(folder / "camera.json", Camera.pinhole(video.K, video.width, video.height))
     index = {"frame_pos": np.arange(len(video)), "frame": video.frame_index}
+    index["segment"] = video.segment
     write_pose_table(folder / "frames.parquet", index, video.cam_from_world)
     video.points[POINT_COLUMNS].to_parquet(folder / "points.parquet", index=False)
     video.observations[OBSERVATION_COLUMNS].to_parquet(folder / "observations.parquet", index=False)
@@ -199,7 +235,9 @@ def load_sparse_video(folder: str | Path, mmap: bool = False) -> SparseVideo:
             f"{folder} is not a sparse-data folder: missing {', '.join(missing)}; "
             "rerun the sparse_data stage for this video"
         )
-    frames, cam_from_world = read_pose_table(folder / "frames.parquet", ["frame_pos", "frame"])
+    frames, cam_from_world = read_pose_table(
+        folder / "frames.parquet", ["frame_pos", "frame", "segment"]
+    )
     return SparseVideo(
         images=np.load(folder / "images.npy", mmap_mode="r" if mmap else None),
         mask=np.load(folder / "mask.npy").astype(bool),
@@ -208,6 +246,7 @@ def load_sparse_video(folder: str | Path, mmap: bool = False) -> SparseVideo:
         cam_from_world=cam_from_world,
         points=pd.read_parquet(folder / "points.parquet"),
         observations=pd.read_parquet(folder / "observations.parquet"),
+        segment=frames["segment"].to_numpy(np.int64),
     )
 
 

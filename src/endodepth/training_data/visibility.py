@@ -17,7 +17,7 @@ import pandas as pd
 
 from endodepth.options import StageOptions
 
-__all__ = ["VisibilityOptions", "smooth_visibility"]
+__all__ = ["VisibilityOptions", "smooth_segment_visibility", "smooth_visibility"]
 
 
 @dataclass(frozen=True)
@@ -59,4 +59,24 @@ def smooth_visibility(
             "point": points[smoothed_row],
             "observed": seen[smoothed_frame + 1, smoothed_row] > 0,
         }
+    )
+
+
+def smooth_segment_visibility(
+    observations: pd.DataFrame, segment: np.ndarray, options: VisibilityOptions
+) -> pd.DataFrame:
+    """:func:`smooth_visibility` within each SfM segment: ``segment: (N,)`` is the segment of
+    each of the N registered frames, and a point's visibility never spreads to the frames of
+    another segment (whose poses are in another world frame)."""
+    tables = []
+    for s in np.unique(segment):
+        frames = np.flatnonzero(segment == s)
+        local = np.full(len(segment), -1, dtype=np.int64)
+        local[frames] = np.arange(len(frames))
+        part = observations[np.isin(observations["frame_pos"].to_numpy(), frames)]
+        part = part.assign(frame_pos=local[part["frame_pos"].to_numpy()])
+        smoothed = smooth_visibility(part, len(frames), options)
+        tables.append(smoothed.assign(frame_pos=frames[smoothed["frame_pos"].to_numpy()]))
+    return pd.concat(tables, ignore_index=True).sort_values(
+        ["frame_pos", "point"], ignore_index=True
     )
