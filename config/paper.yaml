@@ -41,7 +41,7 @@ undistort:
   processing_width: null
 
 sfm:
-  max_image_size: 960
+  max_image_size: 720
   clahe_clip_limit: 2.0
   peak_threshold: 0.002
   max_num_features: 4096
@@ -67,7 +67,7 @@ filter_points:
   neighbours: 20
   std_ratio: 2.0
   keep_fraction: 0.99
-  min_triangulation_parallax_px: 10.0
+  min_triangulation_parallax_px: 14.0
 
 visibility:
   range: 30

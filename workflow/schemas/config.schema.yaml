@@ -176,8 +176,8 @@ properties:
       max_image_size:
         type: integer
         minimum: 100
-        default: 960
-        description: Frames whose longer side exceeds this are downscaled for SIFT (COLMAP scales the keypoints back to the frame); the model keeps the frames' camera. 960 registered the 35 real 1920x1080 frames in one model (docs/training-data.md); the synthetic frames are smaller.
+        default: 720
+        description: Frames whose longer side exceeds this are downscaled for SIFT (COLMAP scales the keypoints back to the frame); the model keeps the frames' camera. 720 registered the 35 real 1920x1080 frames in one model with the camera path error of 960 (0.64 against 0.67 %) in 61 % of its time (docs/training-data.md); the synthetic frames are smaller.
       clahe_clip_limit:
         type: number
         minimum: 0
@@ -303,8 +303,8 @@ properties:
       min_triangulation_parallax_px:
         type: number
         minimum: 0
-        default: 10.0
-        description: Triangulation-angle filter, a point is an outlier when its parallax (the largest angle between two of its viewing rays, in radians, times the focal length in pixels) is smaller. Its relative depth error is about the keypoint noise over the parallax, at any resolution (10 px is 3.8 degrees on the 152-px undistorted synthetic camera, 0.85 degrees on 677-px real frames). Chosen on the validation subject (docs/training-data.md).
+        default: 14.0
+        description: Triangulation-angle filter, a point is an outlier when its parallax (the largest angle between two of its viewing rays, in radians, times the focal length in pixels) is smaller. Its relative depth error is about the keypoint noise over the parallax, at any resolution (14 px is 4.7-5.3 degrees on the 152-171 px undistorted synthetic cameras, 1.2 degrees on 677-px real frames). The smallest whole-pixel limit at which every synthetic video meets the training-data bars (docs/training-data.md).
   visibility:
     type: object
     additionalProperties: false

@@ -135,7 +135,8 @@ def measure_sfm(
     (the SfM segments kept and their frames), ``path_error_percent`` (of the chosen model's
     frames that the reference also has), ``points, filtered_points`` (inliers of the point
     filter, all segments), the inliers of each of its two default filters,
-    ``mean_track_length, mean_reprojection_error_px, problems, sfm_s`` (wall seconds).
+    ``mean_track_length, mean_reprojection_error_px, problems, sfm_s`` (wall seconds) and
+    where they went: ``extraction_s, matching_s, mapping_s`` (all attempts).
     """
     with tempfile.TemporaryDirectory(prefix="sfm-reference-") as work:
         start = time.perf_counter()
@@ -175,4 +176,7 @@ def measure_sfm(
         "problems": chosen["problems"],
         "attempts": int(quality["attempt"].nunique()),
         "sfm_s": seconds,
+        "extraction_s": float(chosen["extraction_s"]),
+        "matching_s": float(chosen["matching_s"]),
+        "mapping_s": float(quality.groupby("attempt")["mapping_s"].first().sum()),
     }

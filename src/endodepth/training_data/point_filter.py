@@ -17,8 +17,8 @@ Three filters, each giving a per-point inlier flag, combined by logical AND:
   is below ``min_triangulation_parallax_px``. The depth of a point seen under a small angle is
   poorly constrained: its relative depth error is about the keypoint noise over the parallax
   (noise in pixels over ``f`` is the noise in radians), so one pixel limit means one depth
-  precision at any image resolution, where one angle would not (10 px is 3.8 degrees on the
-  152-px undistorted synthetic camera, 0.85 degrees on the 677-px real sinus frames). With
+  precision at any image resolution, where one angle would not (14 px is 5.3 degrees on the
+  152-px undistorted synthetic camera, 1.2 degrees on the 677-px real sinus frames). With
   forward camera motion these points carry most of the error of the sparse flow to distant
   frames (docs/training-data.md).
 
@@ -63,7 +63,7 @@ class PointFilterOptions(StageOptions):
     neighbours: int = 20
     std_ratio: float = 2.0
     keep_fraction: float = 0.99
-    min_triangulation_parallax_px: float = 10.0
+    min_triangulation_parallax_px: float = 14.0
 
 
 def statistical_inliers(xyz: np.ndarray, neighbours: int, std_ratio: float) -> np.ndarray:

@@ -28,8 +28,9 @@ only on one thread. With more, feature extraction numbers the images in the orde
 finish them, matching and two-view verification vary with the order in which the threads meet
 the pairs (verification draws its RANSAC samples from per-thread generators), and mapping varies
 even on an identical database (docs/training-data.md; ``bench/sfm_determinism.py`` compares the
-modes). The deterministic mode runs all three on one thread and seeds the verification RANSAC
-with ``seed``.
+modes). The deterministic mode imports the images in frame order before extraction (their ids
+are then fixed and extraction gives the same features on any number of threads), runs matching
+and mapping on one thread and seeds the verification RANSAC with ``seed``.
 """
 
 from __future__ import annotations
@@ -96,7 +97,7 @@ class SfmOptions(StageOptions):
 
     section: ClassVar[str] = "sfm"
 
-    max_image_size: int = 960
+    max_image_size: int = 720
     clahe_clip_limit: float = 2.0
     peak_threshold: float = 0.002
     max_num_features: int = 4096
@@ -235,6 +236,12 @@ def _extract(
     options: SfmOptions,
     threads: int,
 ) -> None:
+    """SIFT features of ``image_names`` into a new COLMAP ``database``, on ``threads`` threads.
+
+    The images are imported first, in the order of ``image_names``, so that their ids do not
+    depend on the order in which the extraction threads finish them: the features are then the
+    same on any number of threads.
+    """
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "PINHOLE"
     reader.camera_params = ",".join(f"{p:.10g}" for p in colmap_camera_params(K))
@@ -245,6 +252,14 @@ def _extract(
     extraction.sift.peak_threshold = options.peak_threshold
     extraction.sift.max_num_features = options.max_num_features
     extraction.sift.first_octave = options.first_octave
+    pycolmap.Database.open(database).close()
+    pycolmap.import_images(
+        database,
+        image_folder,
+        camera_mode=pycolmap.CameraMode.SINGLE,
+        image_names=image_names,
+        options=reader,
+    )
     pycolmap.extract_features(
         database,
         image_folder,
@@ -427,11 +442,9 @@ def reconstruct(
     :class:`SfmError` naming ``source`` when the segments register fewer than
     ``fail_registered_fraction`` of the frames, or the chosen model fails the checks with
     ``on_quality_failure: stop``; with ``warn`` its problems are logged as a warning and stay
-    in its row. ``threads`` is used by extraction, matching and mapping unless
-    ``options.deterministic`` asks for one thread.
+    in its row. ``threads`` is used by extraction, and by matching and mapping unless
+    ``options.deterministic`` asks for one thread there.
     """
-    if options.deterministic:
-        threads = 1
     output_folder = Path(output_folder)
     if output_folder.exists():
         raise FileExistsError(f"{output_folder} exists already; remove it to reconstruct again")
@@ -452,6 +465,8 @@ def reconstruct(
             )
         _extract(database, feature_folder, image_names, mask, K, options, threads)
         extraction_s = time.perf_counter() - start
+        if options.deterministic:
+            threads = 1
         _match(database, options, threads)
         features_s = time.perf_counter() - start
         matching_s = features_s - extraction_s
