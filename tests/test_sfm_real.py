@@ -15,8 +15,9 @@ from endodepth.evaluation.sfm_reference import measure_sfm, read_reference, resi
 
 FOLDER = Path(__file__).parents[1] / "../shared/data/real_sinus_dev"
 MIN_FILTERED_POINTS = 250
-"""At 480 px the defaults left 298 points (of 566; the triangulation-angle filter binds), 208
-without CLAHE (``bench/sfm_real.py --width 480``, docs/training-data.md)."""
+"""At 480 px the defaults (14 px parallax, 4.7 degrees on the 169-px camera of that size) left
+304 points of 656 (the triangulation-angle filter binds; ``bench/sfm_real.py --width 480``,
+2026-12-21, docs/training-data.md)."""
 
 pytestmark = [
     pytest.mark.slow,
