@@ -436,7 +436,7 @@ def ct_per_method_boxplot(
         labels.append(f"{method}\n{note}")
         values.append(method_values)
     patient = fold.removeprefix("fold_")
-    xlabel = f"method, test patient {patient} (p: paired Wilcoxon test vs {reference})"
+    xlabel = f"method, test patient {patient}\n(p: paired Wilcoxon test vs {reference})"
     residual_boxplot(values, labels, xlabel, "CT-based evaluation per method", path, 1.6)
 
 
