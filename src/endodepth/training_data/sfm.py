@@ -53,6 +53,7 @@ from PIL import Image
 
 from endodepth.geometry import make_pose
 from endodepth.options import StageOptions
+from endodepth.training_data.undistortion import frame_from_name
 
 __all__ = [
     "COLMAP_PIXEL_OFFSET",
@@ -339,7 +340,7 @@ def max_step_ratio(reconstruction: pycolmap.Reconstruction) -> float:
     """
     images = sorted(
         (reconstruction.image(i) for i in reconstruction.reg_image_ids()),
-        key=lambda image: int(Path(image.name).stem),
+        key=lambda image: frame_from_name(image.name),
     )
     if len(images) < 3:
         return 0.0
@@ -360,7 +361,9 @@ def model_quality(reconstruction: pycolmap.Reconstruction, frames: int, scale: f
     registered = reconstruction.num_reg_images()
     points = reconstruction.num_points3D()
     error = reconstruction.compute_mean_reprojection_error() if points else float("inf")
-    indices = [int(Path(reconstruction.image(i).name).stem) for i in reconstruction.reg_image_ids()]
+    indices = [
+        frame_from_name(reconstruction.image(i).name) for i in reconstruction.reg_image_ids()
+    ]
     return {
         "frames": frames,
         "registered": registered,
@@ -649,7 +652,7 @@ def _read_one_model(folder: Path) -> SfmModel:
     )
     images = sorted(
         (reconstruction.image(i) for i in reconstruction.reg_image_ids()),
-        key=lambda image: int(Path(image.name).stem),
+        key=lambda image: frame_from_name(image.name),
     )
     cam_from_world = np.stack(
         [make_pose(*_rotation_translation(image.cam_from_world())) for image in images]
@@ -688,7 +691,7 @@ def _read_one_model(folder: Path) -> SfmModel:
         }
     )
     return SfmModel(
-        frame_index=np.array([int(Path(image.name).stem) for image in images], dtype=np.int64),
+        frame_index=np.array([frame_from_name(image.name) for image in images], dtype=np.int64),
         image_names=[image.name for image in images],
         cam_from_world=cam_from_world,
         K=K,
