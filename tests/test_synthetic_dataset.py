@@ -221,3 +221,17 @@ def test_trajectory_too_long_for_the_cavity_is_reported():
     anatomy = make_anatomy(rng["anatomy"])
     with pytest.raises(ValueError, match="synthetic.frames"):
         make_trajectory(rng["trajectory"], anatomy, 1000)
+
+
+def test_round_trip_comes_back_past_the_same_tissue_from_other_poses():
+    config = SyntheticOptions()
+    rng = subject_generators(config.seed, "cadaver1")
+    anatomy = make_anatomy(rng["anatomy"])
+    poses = make_trajectory(rng["trajectory"], anatomy, 200, config.mean_step_mm, round_trip=True)
+    centres = invert(poses)[:, :3, 3]
+    way_in, way_back = slice(0, 100), slice(199, 99, -1)  # frame i and frame 199 - i
+    assert np.linalg.norm(centres[0] - centres[99]) > 10.0  # mm in, then out again
+    assert np.linalg.norm(centres[way_in] - centres[way_back], axis=1).max() < 2.0
+    view_in, view_back = poses[way_in, 2, :3], poses[way_back, 2, :3]  # optical axes
+    angles = np.degrees(np.arccos(np.clip(np.sum(view_in * view_back, axis=1), -1.0, 1.0)))
+    assert np.median(angles) > 2.0  # other poses, not the same frames replayed

@@ -38,6 +38,7 @@ def make_trajectory(
     max_offset: float = 0.22,
     max_turn_deg: float = 10.0,
     max_roll_deg: float = 30.0,
+    round_trip: bool = False,
 ) -> np.ndarray:
     """``cam_from_world: (frames, 4, 4)`` of a smooth endoscope path through ``anatomy``.
 
@@ -45,15 +46,23 @@ def make_trajectory(
     frame; the camera sits within ``max_offset`` times the local narrowest radius of the
     centreline and looks at the centreline ``look_ahead_mm`` ahead, turned by up to
     ``max_turn_deg`` (yaw, pitch) and rolled by up to ``max_roll_deg``.
+
+    ``round_trip``: the first half of the frames goes in, the second half comes back out along
+    the same arc lengths, still looking ahead (as a scope is withdrawn), with its own offsets,
+    turns and roll: the way back sees the tissue of the way in again from other poses, at
+    frame distances that sequential matching does not reach.
     """
     t = np.arange(frames, dtype=np.float64)
-    speed = 1.0 + 0.8 * smooth_signal(rng, t, (25.0, 70.0)) + 0.3 * smooth_signal(rng, t, (8, 20))
-    speed = np.maximum(speed, 0.15)
+    leg = t[: (frames + 1) // 2] if round_trip else t
+    speed = 1.0 + 0.8 * smooth_signal(rng, leg, (25.0, 70.0))
+    speed = np.maximum(speed + 0.3 * smooth_signal(rng, leg, (8, 20)), 0.15)
     step = mean_step_mm * speed / speed.mean()
     s = start_mm + np.concatenate([[0.0], np.cumsum(step[:-1])])
-    if s[-1] + look_ahead_mm + 20.0 > anatomy.length:
+    if round_trip:
+        s = s[np.minimum(t, frames - 1 - t).astype(np.int64)]
+    if s.max() + look_ahead_mm + 20.0 > anatomy.length:
         raise ValueError(
-            f"trajectory of {s[-1] - s[0]:.0f} mm does not fit the {anatomy.length:.0f} mm cavity;"
+            f"trajectory of {s.max() - s[0]:.0f} mm does not fit the {anatomy.length:.0f} mm cavity;"
             " lower synthetic.frames or the step"
         )
     centre, tangent, normal, binormal = anatomy.frame_at(s)
