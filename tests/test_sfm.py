@@ -179,6 +179,20 @@ def test_contrast_normalisation_raises_lightness_contrast_and_keeps_names(tmp_pa
     assert out[..., 1].std() > 2 * flat[..., 1].std()
 
 
+def test_contrast_normalisation_on_two_threads_writes_the_same_frames(tmp_path):
+    rng = np.random.default_rng(2)
+    names = [f"{index:06d}.png" for index in range(6)]
+    for name in names:
+        assert cv2.imwrite(str(tmp_path / name), rng.integers(90, 140, (48, 64, 3), np.uint8))
+    normalise_contrast(tmp_path, names, 2.0, tmp_path / "one", threads=1)
+    normalise_contrast(tmp_path, names, 2.0, tmp_path / "two", threads=2)
+    for name in names:
+        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "two" / name).read_bytes()
+    (tmp_path / "000009.png").write_bytes(b"not an image")
+    with pytest.raises(SfmError, match="000009.png: cannot be read"):
+        normalise_contrast(tmp_path, ["000009.png"], 2.0, tmp_path / "bad", threads=2)
+
+
 def test_on_quality_failure_warns_or_stops_with_the_reason(reconstruction, tmp_path, caplog):
     _, _, _, folder = reconstruction
     strict = {"attempts": 1, "min_mean_track_length": 1000.0}

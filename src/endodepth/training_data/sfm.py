@@ -39,6 +39,7 @@ import logging
 import shutil
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -198,26 +199,35 @@ def feature_mask(mask_path: Path, margin_px: int, output_path: Path) -> None:
 
 
 def normalise_contrast(
-    image_folder: Path, image_names: list[str], clip_limit: float, output_folder: Path
+    image_folder: Path,
+    image_names: list[str],
+    clip_limit: float,
+    output_folder: Path,
+    threads: int = 1,
 ) -> None:
     """Write each frame with CLAHE applied to its lightness (CIE L*a*b* L) to ``output_folder``.
 
     OpenCV CLAHE with ``clip_limit`` on 8 x 8 tiles; colour (a*, b*) is kept. Low-contrast
     tissue gets SIFT features spread over the view instead of only at the few strong edges.
-    Frames keep their names (a JPEG name is written as JPEG of quality 100).
+    Frames keep their names (a JPEG name is written as JPEG of quality 100). Frames are done on
+    ``threads`` threads (OpenCV releases the GIL; each frame's result does not depend on it).
     """
-    clahe = cv2.createCLAHE(clipLimit=clip_limit, tileGridSize=(8, 8))
     output_folder.mkdir(parents=True, exist_ok=True)
-    for name in image_names:
+
+    def normalise(name: str) -> None:
         image = cv2.imread(str(image_folder / name), cv2.IMREAD_COLOR)
         if image is None:
             raise SfmError(f"{image_folder / name}: cannot be read as an image")
         lab = cv2.cvtColor(image, cv2.COLOR_BGR2LAB)
+        clahe = cv2.createCLAHE(clipLimit=clip_limit, tileGridSize=(8, 8))
         lab[..., 0] = clahe.apply(lab[..., 0])
         if not cv2.imwrite(
             str(output_folder / name), cv2.cvtColor(lab, cv2.COLOR_LAB2BGR), _write_params(name)
         ):
             raise OSError(f"could not write {output_folder / name}")
+
+    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+        list(pool.map(normalise, image_names))
 
 
 def _write_params(name: str) -> list[int]:
@@ -464,7 +474,7 @@ def reconstruct(
         if options.clahe_clip_limit > 0:
             feature_folder = Path(work) / "clahe"
             normalise_contrast(
-                Path(image_folder), image_names, options.clahe_clip_limit, feature_folder
+                Path(image_folder), image_names, options.clahe_clip_limit, feature_folder, threads
             )
         _extract(database, feature_folder, image_names, mask, K, options, threads)
         extraction_s = time.perf_counter() - start
