@@ -10,6 +10,7 @@ import trimesh
 
 from endodepth.evaluation.report import QualitativeFiles
 from endodepth.evaluation.study import (
+    ALL_FOLDS,
     SFM_REFERENCE,
     cross_patient_table,
     ct_per_method_boxplot,
@@ -24,6 +25,7 @@ from endodepth.evaluation.study import (
     study_markdown,
     table_1,
     wilcoxon_table,
+    wilcoxon_tables,
 )
 from endodepth.training_data.sparse_video import SparseVideo, save_sparse_video
 
@@ -196,6 +198,22 @@ def test_wilcoxon_with_under_two_pairs_or_no_ct_gives_nan(two_folds):
     assert tests.loc["ct", "n"] == 0 and np.isnan(tests.loc["ct", "p_value"])
     assert tests.loc["sfm", "n"] == 4
     assert tests.loc["sfm", "mean_difference"] == pytest.approx(0.175 - 0.6)
+
+
+def test_wilcoxon_tables_test_each_fold_then_all_folds_together(two_folds):
+    tests = wilcoxon_tables(two_folds, ["fold_A", "fold_B"], ["sfl+dcl", "sfl"])
+    sfm = tests[tests["evaluation"] == "sfm"].set_index("fold")
+    assert list(sfm.index) == ["fold_A", "fold_B", ALL_FOLDS]
+    for fold in ("fold_A", "fold_B"):
+        alone = wilcoxon_table(two_folds, fold, ["sfl+dcl", "sfl"])
+        pd.testing.assert_series_equal(
+            sfm.loc[fold], alone[alone["evaluation"] == "sfm"].set_index("fold").loc[fold]
+        )
+    assert sfm.loc[ALL_FOLDS, "n"] == 6  # 2 + 4 frames, each paired within its fold
+    differences = [0.15 - 0.4] * 2 + [0.2 - 0.6, 0.2 - 0.6, 0.1 - 0.6, 0.2 - 0.6]
+    assert sfm.loc[ALL_FOLDS, "mean_difference"] == pytest.approx(np.mean(differences))
+    ct = tests[tests["evaluation"] == "ct"].set_index("fold")
+    assert ct.loc[ALL_FOLDS, "n"] == 0  # sfl has no CT rows in any fold
 
 
 def test_wilcoxon_table_orders_pairs_by_the_methods():

@@ -20,7 +20,7 @@ from endodepth.evaluation.study import (
     read_per_frame,
     study_markdown,
     table_1,
-    wilcoxon_table,
+    wilcoxon_tables,
 )
 from endodepth.rule_log import log_to
 
@@ -47,7 +47,9 @@ tables = {
     "table_1": table_1(pd.concat([per_frame, *references], ignore_index=True), params.scaling),
     "cross_patient": cross_patient_table(per_frame, paper, params.scaling),
     "methods_per_fold": methods_per_fold_table(per_frame, paper, params.scaling),
-    "wilcoxon": wilcoxon_table(per_frame, figure_fold, methods, params.scaling),
+    "wilcoxon": wilcoxon_tables(
+        per_frame, [f"fold_{p}" for p in params.folds], methods, params.scaling
+    ),
     "fusion": fused_models_table([Path(path) for path in inputs.fusions]),
 }
 for name, table in tables.items():

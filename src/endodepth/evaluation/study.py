@@ -37,6 +37,7 @@ from endodepth.evaluation.report import (  # noqa: E402
 from endodepth.training_data.sparse_video import load_sparse_video  # noqa: E402
 
 __all__ = [
+    "ALL_FOLDS",
     "PAPER_METHOD",
     "SFM_REFERENCE",
     "bootstrap_mean_ci",
@@ -55,12 +56,15 @@ __all__ = [
     "study_markdown",
     "table_1",
     "wilcoxon_table",
+    "wilcoxon_tables",
 ]
 
 PAPER_METHOD = "sfl+dcl"
 SFM_REFERENCE = "sfm"
 """Table I's reference row: the sparse SfM depth itself, scored only at its own points."""
 CT_SCALING = "similarity"
+ALL_FOLDS = "all"
+"""The ``fold`` of a Wilcoxon test over the frames of every fold together."""
 SFM_METRICS = ("abs_rel", "delta_1.25", "delta_1.5625", "delta_1.953125")
 DENSE_METRICS = ("abs_rel", "delta_1.25")
 CT_METRICS = ("residual_mm",)
@@ -339,26 +343,29 @@ def paired_wilcoxon(
     seed: int = 0,
 ) -> dict[str, object]:
     """Paired Wilcoxon signed-rank test of two methods on one fold (paper Fig. 4b: "the
-    difference between the residual errors ... [is] statistically significant (p < .001)").
+    difference between the residual errors ... [is] statistically significant (p < .001)"), or
+    on the frames of all folds together when ``fold`` is :data:`ALL_FOLDS`.
 
-    The frames are paired by ``(video, frame)`` (inner join; ``n`` pairs, in that order, so that
-    the row order of ``per_frame`` changes nothing). ``mean_difference``
+    The frames are paired by ``(fold, video, frame)`` (inner join; ``n`` pairs, in that order,
+    so that the row order of ``per_frame`` changes nothing). ``mean_difference``
     is the mean of a - b, ``ci_low``, ``ci_high`` its 95 % bootstrap interval
     (:func:`bootstrap_mean_ci`). With fewer than 2 pairs, or a - b zero everywhere, the test
     has no answer: statistic, p-value (and the interval below 2 pairs) are NaN.
     """
 
+    keys = ["fold", "video", "frame"]
+
     def values(method: str) -> pd.DataFrame:
         rows = _rows(per_frame, evaluation, scaling, metric)
-        rows = rows[(rows["fold"] == fold) & (rows["method"] == method)]
-        return rows[["video", "frame", "value"]]
+        rows = rows[rows["method"] == method]
+        if fold != ALL_FOLDS:
+            rows = rows[rows["fold"] == fold]
+        return rows[[*keys, "value"]]
 
     pairs = (
         values(method_a)
-        .merge(
-            values(method_b), on=["video", "frame"], suffixes=("_a", "_b"), validate="one_to_one"
-        )
-        .sort_values(["video", "frame"])
+        .merge(values(method_b), on=keys, suffixes=("_a", "_b"), validate="one_to_one")
+        .sort_values(keys)
     )
     a, b = pairs["value_a"].to_numpy(), pairs["value_b"].to_numpy()
     difference = a - b
@@ -409,6 +416,25 @@ def wilcoxon_table(
     )
 
 
+def wilcoxon_tables(
+    per_frame: pd.DataFrame,
+    folds: list[str],
+    methods: list[str],
+    scaling: str = "depth_scaling",
+    resamples: int = 10000,
+    seed: int = 0,
+) -> pd.DataFrame:
+    """:func:`wilcoxon_table` of each of ``folds``, then of all their frames together (fold
+    :data:`ALL_FOLDS`): whether a difference between two methods holds across test patients."""
+    return pd.concat(
+        [
+            wilcoxon_table(per_frame, fold, methods, scaling, resamples, seed)
+            for fold in [*folds, ALL_FOLDS]
+        ],
+        ignore_index=True,
+    )
+
+
 def ct_per_method_boxplot(
     per_frame: pd.DataFrame,
     fold: str,
@@ -422,7 +448,9 @@ def ct_per_method_boxplot(
     ``tests``, :func:`wilcoxon_table`). Methods without CT rows there get no box."""
     residuals = _rows(per_frame, "ct", CT_SCALING, "residual_mm")
     residuals = residuals[residuals["fold"] == fold]
-    ct_tests = tests[(tests["evaluation"] == "ct") & (tests["metric"] == "residual_mm")]
+    ct_tests = tests[
+        (tests["fold"] == fold) & (tests["evaluation"] == "ct") & (tests["metric"] == "residual_mm")
+    ]
     labels, values = [], []
     for method in methods:
         method_values = residuals.loc[residuals["method"] == method, "value"].to_numpy()
@@ -608,8 +636,9 @@ def study_markdown(
         f"`sfm_abs_rel_ratio`: {method}'s SfM abs_rel over the row's.",
         _markdown(_cells(per_fold)),
         "## Paired Wilcoxon signed-rank tests (wilcoxon.csv)",
-        "Frames paired by (video, frame); mean_difference = a - b with its 95 % bootstrap "
-        "interval [ci_low, ci_high].",
+        "On each fold, then on the frames of all folds together (fold `all`); frames paired by "
+        "(fold, video, frame); mean_difference = a - b with its 95 % bootstrap interval "
+        "[ci_low, ci_high].",
         _markdown(_cells(tests)),
         *_fused_section(fused, fused_method),
         "## Figures",
