@@ -7,13 +7,15 @@ fit, with enough points left by the default point filter. ``bench/sfm_real.py`` 
 same on the full-size frames.
 """
 
+import os
 from pathlib import Path
 
 import pytest
 
 from endodepth.evaluation.sfm_reference import measure_sfm, read_reference, resize_frames
 
-FOLDER = Path(__file__).parents[1] / "../shared/data/real_sinus_dev"
+SHARED = Path(os.environ.get("ENDODEPTH_SHARED", Path(__file__).resolve().parents[2] / "shared"))
+FOLDER = SHARED / "data" / "real_sinus_dev"
 MIN_FILTERED_POINTS = 250
 """At 480 px the defaults (14 px parallax, 4.7 degrees on the 169-px camera of that size) left
 304 points of 656 (the triangulation-angle filter binds; ``bench/sfm_real.py --width 480``,
