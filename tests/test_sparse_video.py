@@ -130,3 +130,4 @@ def test_segments_round_trip_and_split_into_videos_of_their_own_frames(tmp_path,
         np.testing.assert_array_equal(second.soft_mask(j), video.soft_mask(j + 1))
     assert set(second.points["point"]) == set(video.observations.query("frame_pos > 0")["point"])
     assert video.segment_videos() == [video]
+    assert (loaded.segment_count, video.segment_count) == (2, 1)

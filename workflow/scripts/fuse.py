@@ -15,13 +15,12 @@ log_to(snakemake.log[0], f"fusion of {snakemake.input.predictions}")
 options = FusionOptions.from_config(snakemake.params.fusion)
 predictions = load_predictions(snakemake.input.predictions)
 video = load_sparse_video(snakemake.input.sparse)
-segments = len(set(video.segment.tolist()))
-if segments > 1:
+if video.segment_count > 1:
     # One fused model needs one world frame: the chosen SfM model's segment (0) only.
     in_segment = video.segment == 0
     logging.warning(
         "%d SfM segments; fusing segment 0 (%d of %d frames)",
-        segments,
+        video.segment_count,
         in_segment.sum(),
         len(video),
     )

@@ -248,7 +248,7 @@ def sparse_statistics(video: SparseVideo, sfm_points: int) -> dict:
     valid_percent = 100.0 * distinct.to_numpy() / (video.height * video.width)
     return {
         "registered_frames": len(video),
-        "segments": len(np.unique(video.segment)),
+        "segments": video.segment_count,
         "sfm_points": sfm_points,
         "points": len(video.points),
         "projected_points_per_image_mean": float(per_frame.mean()),

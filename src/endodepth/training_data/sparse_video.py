@@ -88,6 +88,11 @@ class SparseVideo:
         if len(self.segment) != n:
             raise ValueError(f"need {n} segments for {n} images, got {len(self.segment)}")
 
+    @property
+    def segment_count(self) -> int:
+        """The number of SfM segments the frames come from."""
+        return len(np.unique(self.segment))
+
     def segment_videos(self) -> list[SparseVideo]:
         """One :class:`SparseVideo` per SfM segment, in segment order (``[self]`` for one)."""
         if np.all(self.segment == self.segment[0]):
