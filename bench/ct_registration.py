@@ -1,14 +1,15 @@
 """The CT evaluation of one video's predictions with IMLOP option overrides: time, split, scores.
 
     python bench/ct_registration.py --results results --video cadaver1 \
-        --predictions /tmp/cadaver1_predictions.npz [--set rotation_tol_deg=0.01 ...]
+        --predictions /tmp/cadaver1_predictions.npz [--set displacement_tol=0.01 ...]
 
 Runs :func:`endodepth.evaluation.fold.ct_evaluation` (the ``evaluate_ct`` rule's computation)
 on one thread for the video's landmark frames, once per ``--set`` group (``--set`` may repeat
 within a group; ``--next`` starts another group; no ``--set``: the config's options), and prints
 one JSON row each: seconds per registration, the share in the oriented match (closest points
 and the search around them) and in the M step (from ``cProfile``), mean iterations, converged
-share, and the mean residual and TRE (mm). Predictions of the validation subject come from
+share, and the mean residual and TRE (mm). The time is of a run without the profiler; the shares
+come from a second, profiled run. Predictions of the validation subject come from
 ``bench/training_variants.py`` (``<out>/<video>_predictions.npz``); choose settings on it, not
 on the reported test fold (docs/training.md, "Tuning protocol").
 """
@@ -52,22 +53,26 @@ def measure(results: Path, video: str, depth: np.ndarray, config: dict, override
     surface = read_surface(subject / "ct_surface.ply", threads=1)
     landmarks = read_landmarks(subject / "landmarks.csv")
     options = ImlopOptions.from_config(config["imlop"] | overrides)
-    profile = cProfile.Profile()
+
+    def evaluate() -> dict:
+        _, registered = ct_evaluation(
+            video,
+            depth,
+            frames,
+            grid,
+            surface,
+            landmarks,
+            CtOptions.from_config(config["evaluation"]["ct"]),
+            options,
+            truth=truth,
+        )
+        return registered
+
     start = time.perf_counter()
-    profile.enable()
-    _, registered = ct_evaluation(
-        video,
-        depth,
-        frames,
-        grid,
-        surface,
-        landmarks,
-        CtOptions.from_config(config["evaluation"]["ct"]),
-        options,
-        truth=truth,
-    )
-    profile.disable()
+    registered = evaluate()
     seconds = time.perf_counter() - start
+    profile = cProfile.Profile()
+    profile.runcall(evaluate)
     outcomes = list(registered.values())
     total = cumulative_seconds(profile, "register")
     return overrides | {

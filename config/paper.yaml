@@ -197,8 +197,7 @@ imlop:
   outlier_angle_sd: 3.0
   min_sigma_mm: 0.01
   max_kappa: 100000.0
-  rotation_tol_deg: 0.001
-  relative_tol: 1.0e-5
+  displacement_tol: 0.02
   converged_iterations: 2
   m_step_rounds: 3
   max_extrapolation: 10.0

@@ -132,6 +132,19 @@ def test_recovers_a_known_similarity_from_10_degrees_3_mm_10_percent(scene, seed
     assert angle < 0.5 and scale < 0.01 and tre < 0.1
 
 
+def test_the_stopping_rule_is_relative_to_the_match_noise(scene):
+    """With 1 % depth noise (sigma ~0.1 mm) the default stops well before a rule of 1e-6 sigma,
+    at the same accuracy."""
+    surface, points, normals, truth, _ = scene
+    noisy = points * (1 + np.random.default_rng(8).normal(0, 0.01, (len(points), 1)))
+    initial = perturbed(truth, points, 10.0, 3.0, 0.1, seed=9)
+    default = register(noisy, normals, surface, initial)
+    strict = register(noisy, normals, surface, initial, ImlopOptions(displacement_tol=1e-6))
+    assert default.converged and default.iterations < 0.8 * strict.iterations
+    default_tre, strict_tre = (errors(r.similarity, truth, points)[2] for r in (default, strict))
+    assert default_tre < 0.05 and abs(default_tre - strict_tre) < 0.005
+
+
 def test_beats_open3d_icp_with_scaling_under_20_percent_gross_outliers(scene):
     surface, points, normals, truth, mesh = scene
     points, normals, clean = with_outliers(points, normals, 0.2, seed=4)

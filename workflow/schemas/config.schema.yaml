@@ -793,16 +793,11 @@ properties:
         exclusiveMinimum: 0
         default: 100000.0
         description: Cap of the orientation concentration kappa (Billings' code, 1e5).
-      rotation_tol_deg:
+      displacement_tol:
         type: number
         exclusiveMinimum: 0
-        default: 0.001
-        description: Converged when the rotation changes less than this (degrees) ...
-      relative_tol:
-        type: number
-        exclusiveMinimum: 0
-        default: 1.0e-5
-        description: ... and scale and centroid change less than this, relative to the scale and to the cloud radius ...
+        default: 0.02
+        description: Converged when no point of the cloud moves more than this times the match noise sigma ...
       converged_iterations:
         type: integer
         minimum: 1

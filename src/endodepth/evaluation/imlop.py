@@ -83,10 +83,8 @@ class ImlopOptions(StageOptions):
     min_sigma_mm: float = 0.01
     """Floor of the position noise sigma (keeps ``1 / sigma2`` finite on noise-free data)."""
     max_kappa: float = 1e5
-    rotation_tol_deg: float = 0.001
-    """Stop when the rotation changes less than this ..."""
-    relative_tol: float = 1e-5
-    """... and scale and centroid change less than this (relative to the cloud radius) ..."""
+    displacement_tol: float = 0.02
+    """Stop when no point moves more than this times the match noise sigma ..."""
     converged_iterations: int = 2
     """... in this many consecutive iterations."""
     m_step_rounds: int = 3
@@ -142,12 +140,28 @@ def closest_point_on_triangle(
 ) -> np.ndarray:
     """Closest points on triangles ``(a, b, c)`` to ``p``, all ``(M, 3)`` (Ericson 2005, 5.1.5).
 
-    Vectorised Voronoi-region test (vertex, edge or face region, the first that holds wins) on
-    the barycentric weights ``(v, w)`` of ``b`` and ``c``; the point is ``a + v ab + w ac``.
+    The point is ``a + v ab + w ac`` with the barycentric weights of :func:`_closest_weights`.
     """
-    ab, ac, ap = b - a, c - a, p - a
+    ab, ac = b - a, c - a
+    v, w = _closest_weights(p - a, ab, ac, _dot(ab, ab), _dot(ab, ac), _dot(ac, ac))
+    return a + v[:, None] * ab + w[:, None] * ac
+
+
+def _closest_weights(
+    ap: np.ndarray,
+    ab: np.ndarray,
+    ac: np.ndarray,
+    ab_ab: np.ndarray,
+    ab_ac: np.ndarray,
+    ac_ac: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weights ``(v, w)``, each ``(M,)``, of ``ab`` and ``ac`` at the closest point to ``a + ap``.
+
+    ``ap, ab, ac: (M, 3)`` (``p - a``, ``b - a``, ``c - a``) and their Gram entries ``(M,)``.
+    Vectorised Voronoi-region test of Ericson (2005, 5.1.5): vertex, edge or face region,
+    the first that holds wins.
+    """
     d1, d2 = _dot(ab, ap), _dot(ac, ap)
-    ab_ab, ab_ac, ac_ac = _dot(ab, ab), _dot(ab, ac), _dot(ac, ac)
     d3, d4 = d1 - ab_ab, d2 - ab_ac  # ab . bp, ac . bp
     d5, d6 = d1 - ab_ac, d2 - ac_ac  # ab . cp, ac . cp
     va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
@@ -167,7 +181,7 @@ def closest_point_on_triangle(
             regions, [zero, 1.0, d1 / (d1 - d3), zero, zero, 1.0 - on_bc], vb / denominator
         )
         w = np.select(regions, [zero, zero, zero, 1.0, d2 / (d2 - d6), on_bc], vc / denominator)
-    return a + v[:, None] * ab + w[:, None] * ac
+    return v, w
 
 
 def _first_minimum_per_run(keys: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -211,12 +225,23 @@ class Surface:
             o3d.core.Tensor(self.vertices.astype(np.float32)),
             o3d.core.Tensor(self.triangles.astype(np.uint32)),
         )
-        self._corners = corners
+        ab, ac = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+        gram = np.stack([_dot(ab, ab), _dot(ab, ac), _dot(ac, ac)], axis=1)
         self._centroids = corners.mean(axis=1)
         radii = np.linalg.norm(corners - self._centroids[:, None], axis=2).max(axis=1)
-        self._centroids32 = self._centroids.astype(np.float32)
-        self._normals32 = self.face_normals.astype(np.float32)
-        self._radii32 = (radii * (1 + 1e-5) + 1e-6).astype(np.float32)
+        # one row per triangle, so that a match gathers each candidate once: for the lower
+        # bound (float32 centroid, normal, radius, padding) and for the exact score (float64
+        # corner a, edges ab and ac, their Gram entries, normal)
+        self._bounds32 = np.concatenate(
+            [
+                self._centroids,
+                self.face_normals,
+                radii[:, None] * (1 + 1e-5) + 1e-6,
+                np.zeros((len(radii), 1)),
+            ],
+            axis=1,
+        ).astype(np.float32)
+        self._exact = np.concatenate([corners[:, 0], ab, ac, gram, self.face_normals], axis=1)
         self._centroid_tree = cKDTree(self._centroids)
         self._near: dict[int, np.ndarray] = {}
 
@@ -247,35 +272,38 @@ class Surface:
         search starts from the exact closest point (Open3D) and covers the ``neighbours``
         triangles whose centroids are nearest to the closest triangle's (a table filled lazily
         from a KD-tree); a candidate is scored exactly only when a lower bound of its cost
-        (its normal term plus the distance to its centroid less its radius) beats the best so
-        far. The iterations of :func:`register` carry the search further. With
-        ``kappa = 0`` it is the closest point.
+        (its normal term plus the larger of the distances to its plane and to its centroid
+        less its radius) beats the best so far. The iterations of :func:`register` carry the
+        search further. With ``kappa = 0`` it is the closest point.
         """
         closest, triangle_ids = self.closest(points)
         if kappa <= 0:
             return closest, triangle_ids
         best = self._match_cost(points, normals, closest, triangle_ids, sigma2, kappa)
         near = self._near_triangles(triangle_ids, min(neighbours, len(self.triangles)))  # NxK
-        # lower bound of each candidate's cost, in float32 (rounding is far below the margin)
+        # lower bound of each candidate's cost, in float32 (rounding is far below the margin):
+        # the distance to a triangle is at least that to its plane and that to its centroid
+        # less its radius
         normals32, points32 = normals.astype(np.float32), points.astype(np.float32)
-        alignment = np.einsum("nkc,nc->nk", self._normals32[near], normals32)
-        offsets = self._centroids32[near] - points32[:, None]
-        gap = np.sqrt(np.einsum("nkc,nkc->nk", offsets, offsets)) - self._radii32[near]
-        bound = kappa * (1.0 - alignment) + np.maximum(gap, 0.0) ** 2 / (2 * sigma2)
+        near_bounds = self._bounds32[near]  # NxKx8
+        offsets = near_bounds[..., 0:3] - points32[:, None]
+        gap = np.sqrt(np.einsum("nkc,nkc->nk", offsets, offsets)) - near_bounds[..., 6]
+        plane = np.abs(np.einsum("nkc,nkc->nk", offsets, near_bounds[..., 3:6]))
+        alignment = np.einsum("nkc,nc->nk", near_bounds[..., 3:6], normals32)
+        bound = kappa * (1.0 - alignment) + np.maximum(gap, plane) ** 2 / (2 * sigma2)
         rows, columns = np.nonzero(bound < best[:, None] * (1 + 1e-4) + 1e-6)
         if len(rows) == 0:
             return closest, triangle_ids
         candidates = near[rows, columns]
-        corners = self._corners[candidates]  # Mx3x3
-        candidate_points = closest_point_on_triangle(
-            points[rows], corners[:, 0], corners[:, 1], corners[:, 2]
-        )
-        cost = self._match_cost(
-            points[rows], normals[rows], candidate_points, candidates, sigma2, kappa
-        )
+        exact = self._exact[candidates]  # Mx15
+        ap, ab, ac = points[rows] - exact[:, 0:3], exact[:, 3:6], exact[:, 6:9]
+        v, w = _closest_weights(ap, ab, ac, exact[:, 9], exact[:, 10], exact[:, 11])
+        offsets = v[:, None] * ab + w[:, None] * ac - ap  # candidate point minus the point
+        alignment = _dot(exact[:, 12:15], normals[rows])
+        cost = kappa * (1.0 - alignment) + _dot(offsets, offsets) / (2 * sigma2)
         first = _first_minimum_per_run(rows, cost)
         better = first[cost[first] < best[rows[first]]]
-        closest[rows[better]] = candidate_points[better]
+        closest[rows[better]] = points[rows[better]] + offsets[better]
         triangle_ids[rows[better]] = candidates[better]
         return closest, triangle_ids
 
@@ -346,10 +374,11 @@ def _best_unit_vector_on_cap(n: np.ndarray, cos_half: float) -> np.ndarray:
             return np.concatenate([[cos_half], sin_half * (vectors @ coefficients)])
     low = top + max(abs(betas[-1]), tiny)
     high = top + max(np.linalg.norm(betas), tiny)
-    for _ in range(200):
-        middle = 0.5 * (low + high)
+    middle = 0.5 * (low + high)
+    while low < middle < high:  # bisection down to adjacent floats
         norm2 = np.sum((betas / (middle - alphas)) ** 2)
         low, high = (middle, high) if norm2 > 1.0 else (low, middle)
+        middle = 0.5 * (low + high)
     u = vectors @ (betas / (0.5 * (low + high) - alphas))
     return np.concatenate([[cos_half], sin_half * u / np.linalg.norm(u)])
 
@@ -500,7 +529,10 @@ def register(
     closest point while ``kappa = 0``, in the first iteration), updates ``sigma2`` (median of
     ``d^2`` / 2.366) and ``kappa`` (robust, from the median normal angle), rejects outliers
     (chi-square on position, circular SD on orientation), solves the bounded M step over the
-    inliers and, when successive updates agree, extrapolates them (Besl-McKay).
+    inliers and, when successive updates agree, extrapolates them (Besl-McKay). It stops when no
+    point moved more than ``displacement_tol`` times sigma in ``converged_iterations`` successive
+    iterations: a move that small against the match noise no longer changes the estimate, while
+    matches that flip between triangles can keep the pose jittering at that scale for ever.
     """
     options = options or ImlopOptions()
     points = np.asarray(points, dtype=np.float64)
@@ -547,12 +579,8 @@ def register(
             kappa,
             options,
         )
-        small = (
-            rotation_angle_deg(state.rotation @ previous.rotation.T) < options.rotation_tol_deg
-            and abs(state.scale - previous.scale) < options.relative_tol * previous.scale
-            and np.linalg.norm(state.centroid - previous.centroid)
-            < options.relative_tol * radius * state.scale
-        )
+        moved = state.scale * centred @ state.rotation.T + state.centroid - transformed
+        small = np.max(np.sum(moved**2, axis=1)) < options.displacement_tol**2 * sigma2
         still = still + 1 if small else 0
         if still >= options.converged_iterations:
             converged = True
