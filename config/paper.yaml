@@ -51,6 +51,7 @@ sfm:
   quadratic_overlap: true
   min_num_matches: 15
   mapper: global
+  tracks_per_view: 150
   seed: 0
   deterministic: true
   attempts: 3

@@ -243,6 +243,18 @@ def test_incremental_mapper_registers_the_video_with_the_fixed_camera(reconstruc
         SfmOptions(mapper="hierarchical")
 
 
+def test_global_mapping_on_every_track_gives_the_same_model(reconstruction, tmp_path):
+    """The fixture positioned the cameras on the longest tracks only (``tracks_per_view`` 150,
+    the rest retriangulated); on every track (null) the camera path and points agree."""
+    subset, quality, video, folder = reconstruction
+    every = reconstruct_folder(folder, tmp_path / "sfm", SfmOptions(tracks_per_view=None))
+    full = read_model(tmp_path / "sfm")
+    assert every[every["chosen"]].iloc[0]["registered"] == FRAMES
+    assert path_error_percent(full, video) < 1.0 and path_error_percent(subset, video) < 1.0
+    points = quality[quality["chosen"]].iloc[0]["points"]
+    assert abs(points - every[every["chosen"]].iloc[0]["points"]) <= 0.05 * points
+
+
 @pytest.fixture(scope="module")
 def split_reconstruction(tmp_path_factory):
     """A video whose texture changes at frame 12 (the terrain rendered with another seed): no

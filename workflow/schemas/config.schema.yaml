@@ -222,6 +222,11 @@ properties:
         enum: [incremental, global]
         default: global
         description: incremental is COLMAP's incremental mapper; global is GLOMAP's global mapper (rotation averaging, global positioning, one bundle adjustment), through pycolmap.global_mapping. The intrinsics stay fixed in both.
+      tracks_per_view:
+        type: [integer, "null"]
+        minimum: 1
+        default: 150
+        description: Global mapper only. Global positioning and bundle adjustment use the longest tracks until every frame is in this many (GLOMAP's track_required_tracks_per_view); retriangulation then adds the other points. null uses every track (2.6x slower mapping on the validation video, docs/training-data.md).
       seed:
         type: integer
         minimum: 0

@@ -108,6 +108,7 @@ class SfmOptions(StageOptions):
     quadratic_overlap: bool = True
     min_num_matches: int = 15
     mapper: str = "global"
+    tracks_per_view: int | None = 150
     mask_margin_px: int = 5
     seed: int = 0
     deterministic: bool = True
@@ -324,6 +325,8 @@ def _global_mapping_options(options: SfmOptions, seed: int, threads: int):
     for stage in (mapper.rotation_averaging, mapper.global_positioning, mapper.retriangulation):
         stage.random_seed = seed
     mapper.global_positioning.use_gpu = False
+    if options.tracks_per_view is not None:
+        mapper.track_required_tracks_per_view = options.tracks_per_view
     mapper.bundle_adjustment.refine_focal_length = False
     mapper.bundle_adjustment.refine_principal_point = False
     mapper.bundle_adjustment.refine_extra_params = False
