@@ -195,6 +195,13 @@ def _first_minimum_per_run(keys: np.ndarray, values: np.ndarray) -> np.ndarray:
     return at_minimum[np.r_[True, runs[1:] != runs[:-1]]]
 
 
+def _match_cost(
+    alignment: np.ndarray, squared_distance: np.ndarray, sigma2: float, kappa: float
+) -> np.ndarray:
+    """``kappa (1 - m . n) + ||y - p||^2 / (2 sigma2)`` from ``m . n`` and ``||y - p||^2``."""
+    return kappa * (1.0 - alignment) + squared_distance / (2 * sigma2)
+
+
 def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Row-wise dot products of ``(M, 3)`` arrays."""
     return np.einsum("ij,ij->i", x, y)
@@ -279,7 +286,8 @@ class Surface:
         closest, triangle_ids = self.closest(points)
         if kappa <= 0:
             return closest, triangle_ids
-        best = self._match_cost(points, normals, closest, triangle_ids, sigma2, kappa)
+        alignment = _dot(self.face_normals[triangle_ids], normals)
+        best = _match_cost(alignment, _dot(closest - points, closest - points), sigma2, kappa)
         near = self._near_triangles(triangle_ids, min(neighbours, len(self.triangles)))  # NxK
         # lower bound of each candidate's cost, in float32 (rounding is far below the margin):
         # the distance to a triangle is at least that to its plane and that to its centroid
@@ -290,7 +298,7 @@ class Surface:
         gap = np.sqrt(np.einsum("nkc,nkc->nk", offsets, offsets)) - near_bounds[..., 6]
         plane = np.abs(np.einsum("nkc,nkc->nk", offsets, near_bounds[..., 3:6]))
         alignment = np.einsum("nkc,nc->nk", near_bounds[..., 3:6], normals32)
-        bound = kappa * (1.0 - alignment) + np.maximum(gap, plane) ** 2 / (2 * sigma2)
+        bound = _match_cost(alignment, np.maximum(gap, plane) ** 2, sigma2, kappa)
         rows, columns = np.nonzero(bound < best[:, None] * (1 + 1e-4) + 1e-6)
         if len(rows) == 0:
             return closest, triangle_ids
@@ -300,7 +308,7 @@ class Surface:
         v, w = _closest_weights(ap, ab, ac, exact[:, 9], exact[:, 10], exact[:, 11])
         offsets = v[:, None] * ab + w[:, None] * ac - ap  # candidate point minus the point
         alignment = _dot(exact[:, 12:15], normals[rows])
-        cost = kappa * (1.0 - alignment) + _dot(offsets, offsets) / (2 * sigma2)
+        cost = _match_cost(alignment, _dot(offsets, offsets), sigma2, kappa)
         first = _first_minimum_per_run(rows, cost)
         better = first[cost[first] < best[rows[first]]]
         closest[rows[better]] = points[rows[better]] + offsets[better]
@@ -319,19 +327,6 @@ class Surface:
             )
             table[missing] = near.reshape(len(missing), neighbours)
         return table[triangle_ids]
-
-    def _match_cost(
-        self,
-        points: np.ndarray,
-        normals: np.ndarray,
-        matches: np.ndarray,
-        triangle_ids: np.ndarray,
-        sigma2: float,
-        kappa: float,
-    ) -> np.ndarray:
-        """``kappa (1 - m . n) + ||y - p||^2 / (2 sigma2)`` for broadcastable ``(..., 3)`` arrays."""
-        alignment = np.sum(self.face_normals[triangle_ids] * normals, axis=-1)
-        return kappa * (1.0 - alignment) + np.sum((matches - points) ** 2, axis=-1) / (2 * sigma2)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Unsigned distance ``(N,)`` of ``points: (N, 3)`` to the surface."""
