@@ -246,6 +246,10 @@ def test_incremental_mapper_registers_the_video_with_the_fixed_camera(reconstruc
 def test_global_mapping_on_every_track_gives_the_same_model(reconstruction, tmp_path):
     """The fixture positioned the cameras on the longest tracks only (``tracks_per_view`` 150,
     the rest retriangulated); on every track (null) the camera path and points agree."""
+    from endodepth.training_data.sfm import _global_mapping_options
+
+    mapper = _global_mapping_options(SfmOptions(), seed=0, threads=1).mapper
+    assert mapper.track_required_tracks_per_view == SfmOptions().tracks_per_view == 150
     subset, quality, video, folder = reconstruction
     every = reconstruct_folder(folder, tmp_path / "sfm", SfmOptions(tracks_per_view=None))
     full = read_model(tmp_path / "sfm")
