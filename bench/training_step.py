@@ -4,11 +4,12 @@
     python bench/training_step.py --configs config/config.yaml --steps 20
     python bench/training_step.py --configs config/config.yaml --autocast off   # force float32
     python bench/training_step.py --configs config/config.yaml --method photometric-ssim
+    python bench/training_step.py --configs config/config.yaml --batch-parts 1 auto  # before/after
 
 For each config it builds the fold's training data loader (DataLoader workers as configured),
 the network, layers, losses and optimizer exactly as training does, runs ``--warmup`` steps,
 then times ``--steps`` steps of the training loop (fetch batch, forward both frames, losses,
-backward, clipping, SGD step). Data: the fold's sparse folders (``results/videos/{video}/sparse``)
+backward, clipping, SGD step), once per ``--batch-parts`` value (``auto``: the config's). Data: the fold's sparse folders (``results/videos/{video}/sparse``)
 when they exist at the config's resolution, otherwise generated videos of that resolution
 (``endodepth.synthetic.surface_scene``). Prints one TSV row per config.
 """
@@ -26,11 +27,17 @@ import torch
 import yaml
 from fold import first_fold, sparse_folders
 
+from endodepth.learning.batch_parts import BatchParts, intra_op_threads
 from endodepth.learning.device import resolve_autocast, resolve_device
 from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
 from endodepth.learning.objectives import make_objective
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
-from endodepth.learning.training import TrainingOptions, make_optimizer, process_batch
+from endodepth.learning.training import (
+    TrainingOptions,
+    make_optimizer,
+    process_batch,
+    use_batch_parts,
+)
 from endodepth.synthetic.surface_scene import make_video, surface_mesh
 from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video
 
@@ -54,13 +61,20 @@ def fold_videos(config: dict) -> tuple[list[SparseVideo], str]:
 
 
 def benchmark(
-    config_path: Path, steps: int, warmup: int, autocast: str | None = None, method: str = "sfl+dcl"
+    config_path: Path,
+    steps: int,
+    warmup: int,
+    autocast: str | None = None,
+    method: str = "sfl+dcl",
+    batch_parts: str = "auto",
 ) -> dict:
     config = yaml.safe_load(config_path.read_text())
     for section, keys in config.get("methods", {}).get(method, {}).items():
         config[section] |= keys
     if autocast:
         config["training"]["autocast"] = autocast
+    if batch_parts != "auto":
+        config["training"]["batch_parts"] = int(batch_parts)
     options = TrainingOptions.from_config(config["training"])
     model_config = ModelOptions.from_config(config["model"])
     videos, source = fold_videos(config)
@@ -79,8 +93,38 @@ def benchmark(
         model = model.to(memory_format=torch.channels_last)
     objective = make_objective(model, options).to(device).train()
     optimizer, scheduler = make_optimizer(objective, options)
-    shape = (2 * options.batch_size, 3, videos[0].height, videos[0].width)
-    dtype = resolve_autocast(options.autocast, device, model, shape)
+    part_count, part_threads = use_batch_parts(options, device)
+    parts = BatchParts(objective, part_count)
+    shape = (2 * -(-options.batch_size // part_count), 3, videos[0].height, videos[0].width)
+    with intra_op_threads(part_threads):
+        dtype = resolve_autocast(options.autocast, device, model, shape)
+        times = time_steps(parts, optimizer, scheduler, options, dataset, dtype, steps, warmup)
+    return {
+        "config": str(config_path.relative_to(ROOT)),
+        "method": method,
+        "data": source,
+        "device": str(device),
+        "autocast": str(dtype).removeprefix("torch.") if dtype else "off",
+        "batch_parts": part_count,
+        "threads_per_part": part_threads,
+        "parameters": parameter_count(model),
+        "batch_size": options.batch_size,
+        "steps": steps,
+    } | times
+
+
+def time_steps(
+    parts: BatchParts,
+    optimizer: torch.optim.Optimizer,
+    scheduler: torch.optim.lr_scheduler.LRScheduler,
+    options: TrainingOptions,
+    dataset: PairDataset,
+    dtype: torch.dtype | None,
+    steps: int,
+    warmup: int,
+) -> dict:
+    """``warmup`` then ``steps`` timed steps of the training loop, as the trainer runs them."""
+    device = parts.parameters[0].device
     scaler = torch.amp.GradScaler(device.type, enabled=dtype == torch.float16)
     sampler = EpochSampler((steps + warmup) * options.batch_size)
     loader = make_loader(
@@ -93,7 +137,8 @@ def benchmark(
         batch = next(batches)
         fetched = time.perf_counter()
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-        process_batch(objective, batch, optimizer, scaler, options, objective.weights(0), dtype)
+        weights = parts.replicas[0].weights(0)
+        process_batch(parts, batch, optimizer, scaler, options, weights, dtype)
         scheduler.step()
         if device.type == "cuda":
             torch.cuda.synchronize()
@@ -102,15 +147,6 @@ def benchmark(
             step_times.append(time.perf_counter() - start)
     total = sum(step_times)
     return {
-        "config": str(config_path.relative_to(ROOT)),
-        "method": method,
-        "data": source,
-        "device": str(device),
-        "autocast": str(dtype).removeprefix("torch.") if dtype else "off",
-        "threads": torch.get_num_threads(),
-        "parameters": parameter_count(model),
-        "batch_size": options.batch_size,
-        "steps": steps,
         "seconds_per_step": total / steps,
         "pairs_per_s": steps * options.batch_size / total,
         "data_wait_share": sum(wait) / total,
@@ -134,6 +170,12 @@ def main() -> None:
         "--autocast", choices=["auto", "off", "bf16"], help="instead of the config's autocast"
     )
     parser.add_argument("--method", default="sfl+dcl", help="a method of the config's `methods`")
+    parser.add_argument(
+        "--batch-parts",
+        nargs="+",
+        default=["auto"],
+        help="batch_parts values to time one after the other (auto: the config's)",
+    )
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     torch.set_num_threads(args.threads)
@@ -141,8 +183,10 @@ def main() -> None:
     for path in args.configs:
         path = path.resolve()
         steps = args.paper_steps if path.name == "paper.yaml" else args.steps
-        rows.append(benchmark(path, steps, args.warmup, args.autocast, args.method))
-        print(pd.DataFrame(rows[-1:]).to_csv(sep="\t", index=False, header=len(rows) == 1), end="")
+        for parts in args.batch_parts:
+            rows.append(benchmark(path, steps, args.warmup, args.autocast, args.method, parts))
+            table = pd.DataFrame(rows[-1:]).to_csv(sep="\t", index=False, header=len(rows) == 1)
+            print(table, end="")
     slow = [row["config"] for row in rows if row["data_wait_share"] >= 0.1]
     if slow:
         sys.exit(f"data waiting is 10 % or more of the step for {slow}: raise num_workers")

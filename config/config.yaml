@@ -123,6 +123,7 @@ training:
   grad_clip_norm: 1.0
   channels_last: true
   autocast: auto
+  batch_parts: 1  # null: one part per thread on a CPU: faster, a little less accurate (docs/throughput.md)
   num_workers: 1
   log_every_s: 30
 

@@ -120,6 +120,7 @@ training:
   grad_clip_norm: 10.0
   channels_last: true
   autocast: auto
+  batch_parts: 1  # null: one part per thread on a CPU: faster, a little less accurate (docs/throughput.md)
   num_workers: 4
   log_every_s: 60
 

@@ -111,6 +111,23 @@ def test_resumed_training_equals_an_uninterrupted_one(folders, tmp_path) -> None
     assert (tmp_path / "resumed" / "model.pt").read_bytes() == model
 
 
+def test_training_in_two_parts_is_reproducible_and_resumes(folders, tmp_path) -> None:
+    """``batch_parts`` 2: the same weights from two runs and from a run resumed after its first
+    epoch; batch norm over half batches changes the weights."""
+    options = dataclasses.replace(OPTIONS, batch_parts=2)
+    run(folders, tmp_path / "a", options)
+    run(folders, tmp_path / "b", options)
+    assert_same_weights(weights(tmp_path / "a"), weights(tmp_path / "b"))
+    run(folders, tmp_path / "resumed", dataclasses.replace(options, epochs=1))
+    (tmp_path / "resumed" / "model.pt").unlink()
+    run(folders, tmp_path / "resumed", options)
+    assert_same_weights(weights(tmp_path / "a"), weights(tmp_path / "resumed"))
+    run(folders, tmp_path / "one", OPTIONS)
+    one, two = weights(tmp_path / "one"), weights(tmp_path / "a")
+    assert any(not torch.equal(one[name], two[name]) for name in one)
+    assert torch.get_num_threads() == 1
+
+
 def test_outputs_deleted_after_a_kill_are_restored(folders, tmp_path) -> None:
     run(folders, tmp_path / "k")
     best = torch.load(tmp_path / "k" / "model.pt", weights_only=True)

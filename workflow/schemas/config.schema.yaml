@@ -544,6 +544,11 @@ properties:
         enum: [auto, "off", bf16, fp16]
         default: auto
         description: Mixed precision of the network (layers and losses stay float32). auto is bf16 on a bf16 GPU, fp16 with gradient scaling on an older GPU, and on a CPU whichever of bf16 and float32 a timed forward and backward of the network at start finds faster (bf16 only when 1.1x faster; logged). off is float32.
+      batch_parts:
+        type: [integer, "null"]
+        minimum: 1
+        default: 1
+        description: Parts of each batch whose forward and backward run at once, each on its own thread with one intra-op thread; gradients are added in a fixed order and batch normalisation runs over each part (docs/training.md). 1 is the whole batch at once; null is one part per thread of the job on a CPU (at most one per pair) and one on a GPU. On 2 CPU threads, 2 parts trained 1.1-1.5x faster but 2.6 % worse on the validation subject (docs/throughput.md), so 1 is the default.
       num_workers:
         type: integer
         minimum: 0

@@ -32,6 +32,7 @@ import pandas as pd
 import torch
 
 from endodepth.atomic import atomic_path
+from endodepth.learning.batch_parts import BatchParts, intra_op_threads, resolve_batch_parts
 from endodepth.learning.device import autocast_context, resolve_autocast, resolve_device
 from endodepth.learning.losses import overall_loss
 from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
@@ -49,6 +50,7 @@ __all__ = [
     "plot_curves",
     "process_batch",
     "train",
+    "use_batch_parts",
 ]
 
 log = logging.getLogger(__name__)
@@ -98,7 +100,7 @@ def compute_losses(
 
 
 def process_batch(
-    objective: Objective,
+    parts: BatchParts,
     batch: dict[str, torch.Tensor],
     optimizer: torch.optim.Optimizer,
     scaler: torch.amp.GradScaler,
@@ -108,24 +110,48 @@ def process_batch(
 ) -> tuple[float, float, float] | None:
     """One optimizer step on a batch (on the model's device); returns (loss, a, b).
 
-    Backward (through the GradScaler, a no-op unless fp16), gradients clipped to
-    ``grad_clip_norm``, one SGD step. Returns None, without touching the weights or the
-    optimizer's momentum, when the loss or the gradient norm is not finite.
+    Forward and backward of the batch's parts on their threads (:class:`BatchParts`: one part is
+    the plain step), through the GradScaler (a no-op unless fp16); gradients clipped to
+    ``grad_clip_norm``, one SGD step, the parts' batch-norm statistics averaged. Returns None,
+    without touching the weights or the optimizer's momentum, when the loss or the gradient norm
+    is not finite.
     """
-    loss, a, b = compute_losses(objective, batch, weights, dtype)
     optimizer.zero_grad(set_to_none=True)
-    if not torch.isfinite(loss):
+    losses = parts.backward(
+        batch, lambda objective, part: compute_losses(objective, part, weights, dtype), scaler.scale
+    )
+    parts.average_buffers()
+    if losses is None:
         return None
-    scaler.scale(loss).backward()
     scaler.unscale_(optimizer)
-    norm = torch.nn.utils.clip_grad_norm_(objective.parameters(), options.grad_clip_norm)
+    norm = torch.nn.utils.clip_grad_norm_(parts.parameters, options.grad_clip_norm)
     if not torch.isfinite(norm):
         optimizer.zero_grad(set_to_none=True)
         scaler.update()
         return None
     scaler.step(optimizer)
     scaler.update()
+    loss, a, b = losses
     return loss.item(), a.item(), b.item()
+
+
+def use_batch_parts(options: TrainingOptions, device: torch.device) -> tuple[int, int]:
+    """The parts of each batch (:func:`resolve_batch_parts`) and the intra-op threads of each:
+    the job's threads shared out among the parts (one each on the usual 2 threads). Logs the
+    choice."""
+    threads = torch.get_num_threads()
+    parts = resolve_batch_parts(options.batch_parts, device, threads, options.batch_size)
+    part_threads = max(1, threads // parts)
+    log.info(
+        "batch_parts %s: each batch of %d pairs in %d part(s) at once, %d intra-op thread(s) each "
+        "(%d threads for the job)",
+        "auto" if options.batch_parts is None else options.batch_parts,
+        options.batch_size,
+        parts,
+        part_threads,
+        threads,
+    )
+    return parts, part_threads
 
 
 def make_optimizer(
@@ -271,7 +297,7 @@ def initial_model(
 
 
 def validate(
-    objective: Objective,
+    parts: BatchParts,
     loader: torch.utils.data.DataLoader,
     device: torch.device,
     dtype: torch.dtype | None,
@@ -280,19 +306,26 @@ def validate(
 
     ``val_loss`` weighs the terms with ``objective.validation_weights()`` in every epoch (for
     eq. 12 the DCL with ``lambda_2_after``) so that epochs before and after the lambda_2
-    switch compare; the epoch's own weights are used for training only.
+    switch compare; the epoch's own weights are used for training only. Each batch runs in the
+    training's parts (in eval mode a part's losses do not depend on the others).
     """
-    objective.eval()
+
+    def part_losses(objective: Objective, part: dict[str, torch.Tensor]):
+        with torch.no_grad():
+            return objective(part, autocast_context(device, dtype))
+
+    parts.train(False)
     totals = np.zeros(2)
     count = 0
-    with torch.no_grad():
-        for batch in loader:
-            a, b = objective(_to(batch, device), autocast_context(device, dtype))
-            finite = torch.isfinite(a) & torch.isfinite(b)
-            totals += [a[finite].sum().item(), b[finite].sum().item()]
-            count += int(finite.sum())
-    objective.train()
+    for batch in loader:
+        results = parts.map(part_losses, _to(batch, device))
+        a, b = (torch.cat([result[term] for result in results]) for term in (0, 1))
+        finite = torch.isfinite(a) & torch.isfinite(b)
+        totals += [a[finite].sum().item(), b[finite].sum().item()]
+        count += int(finite.sum())
+    parts.train(True)
     a, b = totals / count if count else (math.nan, math.nan)
+    objective = parts.replicas[0]
     w_1, w_2 = objective.validation_weights()
     first, second = objective.terms
     return {
@@ -419,16 +452,18 @@ class Trainer:
         self.device = resolve_device(options.device)
         train_set, val_set = pair_datasets(options, training_folders, validation_folders)
         self.model = initial_model(model_config, options, self.device)
-        shape = (2 * options.batch_size, 3, train_set.videos[0].height, train_set.videos[0].width)
-        self.dtype = resolve_autocast(options.autocast, self.device, self.model, shape)
-        log.info(
-            "device %s, autocast %s, %d threads", self.device, self.dtype, torch.get_num_threads()
-        )
+        part_count, self.part_threads = use_batch_parts(options, self.device)
+        part_pairs = math.ceil(options.batch_size / part_count)
+        shape = (2 * part_pairs, 3, train_set.videos[0].height, train_set.videos[0].width)
+        with intra_op_threads(self.part_threads):
+            self.dtype = resolve_autocast(options.autocast, self.device, self.model, shape)
+        log.info("device %s, autocast %s", self.device, self.dtype)
         self.objective = make_objective(self.model, options).to(self.device).train()
         self.optimizer, self.scheduler = make_optimizer(self.objective, options)
         self.scaler = torch.amp.GradScaler(self.device.type, enabled=self.dtype == torch.float16)
         self.start_epoch, self.history, self.best_val_loss = 0, [], math.inf
         self.resume()
+        self.parts = BatchParts(self.objective, part_count)
         self.sampler = EpochSampler(options.pairs_per_epoch)
         pin = self.device.type == "cuda"
         self.loader = make_loader(
@@ -461,11 +496,12 @@ class Trainer:
 
     def train(self) -> pd.DataFrame:
         """Epochs ``start_epoch .. epochs - 1``; returns the training curves (one row per epoch)."""
-        for epoch in range(self.start_epoch, self.options.epochs):
-            record = self.run_epoch(epoch)
-            self.history.append(record)
-            self.log_epoch(record)
-            self.save(epoch, record["val_loss"])
+        with intra_op_threads(self.part_threads):
+            for epoch in range(self.start_epoch, self.options.epochs):
+                record = self.run_epoch(epoch)
+                self.history.append(record)
+                self.log_epoch(record)
+                self.save(epoch, record["val_loss"])
         return self.finish()
 
     def run_epoch(self, epoch: int) -> dict[str, float]:
@@ -479,7 +515,7 @@ class Trainer:
             self.progress.batch_fetched()
             batch = _to(batch, self.device)
             step_losses = process_batch(
-                self.objective,
+                self.parts,
                 batch,
                 self.optimizer,
                 self.scaler,
@@ -510,7 +546,7 @@ class Trainer:
             "pairs_per_s": self.options.pairs_per_epoch / train_seconds,
             "data_wait_share": self.progress.wait / train_seconds,
         }
-        record |= validate(self.objective, self.val_loader, self.device, self.dtype)
+        record |= validate(self.parts, self.val_loader, self.device, self.dtype)
         record["seconds"] = self.progress.epoch_seconds()
         return record
 

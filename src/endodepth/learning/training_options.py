@@ -67,6 +67,7 @@ class TrainingOptions(StageOptions):
     grad_clip_norm: float = 10.0
     channels_last: bool = True
     autocast: str = "auto"
+    batch_parts: int | None = 1
     num_workers: int = 1
     log_every_s: float = 30.0
 
