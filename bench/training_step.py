@@ -27,7 +27,7 @@ import torch
 import yaml
 from fold import first_fold, sparse_folders
 
-from endodepth.learning.batch_parts import BatchParts, intra_op_threads
+from endodepth.learning.batch_parts import BatchParts, intra_op_threads, part_shape
 from endodepth.learning.device import resolve_autocast, resolve_device
 from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
 from endodepth.learning.objectives import make_objective
@@ -95,7 +95,7 @@ def benchmark(
     optimizer, scheduler = make_optimizer(objective, options)
     part_count, part_threads = use_batch_parts(options, device)
     parts = BatchParts(objective, part_count)
-    shape = (2 * -(-options.batch_size // part_count), 3, videos[0].height, videos[0].width)
+    shape = part_shape(options.batch_size, part_count, videos[0].height, videos[0].width)
     with intra_op_threads(part_threads):
         dtype = resolve_autocast(options.autocast, device, model, shape)
         times = time_steps(parts, optimizer, scheduler, options, dataset, dtype, steps, warmup)

@@ -32,7 +32,12 @@ import pandas as pd
 import torch
 
 from endodepth.atomic import atomic_path
-from endodepth.learning.batch_parts import BatchParts, intra_op_threads, resolve_batch_parts
+from endodepth.learning.batch_parts import (
+    BatchParts,
+    intra_op_threads,
+    part_shape,
+    resolve_batch_parts,
+)
 from endodepth.learning.device import autocast_context, resolve_autocast, resolve_device
 from endodepth.learning.losses import overall_loss
 from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
@@ -453,8 +458,8 @@ class Trainer:
         train_set, val_set = pair_datasets(options, training_folders, validation_folders)
         self.model = initial_model(model_config, options, self.device)
         part_count, self.part_threads = use_batch_parts(options, self.device)
-        part_pairs = math.ceil(options.batch_size / part_count)
-        shape = (2 * part_pairs, 3, train_set.videos[0].height, train_set.videos[0].width)
+        video = train_set.videos[0]
+        shape = part_shape(options.batch_size, part_count, video.height, video.width)
         with intra_op_threads(self.part_threads):
             self.dtype = resolve_autocast(options.autocast, self.device, self.model, shape)
         log.info("device %s, autocast %s", self.device, self.dtype)
