@@ -9,9 +9,10 @@
 For each config it builds the fold's training data loader (DataLoader workers as configured),
 the network, layers, losses and optimizer exactly as training does, runs ``--warmup`` steps,
 then times ``--steps`` steps of the training loop (fetch batch, forward both frames, losses,
-backward, clipping, SGD step), once per ``--batch-parts`` value (``auto``: the config's). Data: the fold's sparse folders (``results/videos/{video}/sparse``)
+backward, clipping, SGD step), once per ``--batch-parts`` value (``auto``: the config's), one
+after the other in one run. Data: the fold's sparse folders (``results/videos/{video}/sparse``)
 when they exist at the config's resolution, otherwise generated videos of that resolution
-(``endodepth.synthetic.surface_scene``). Prints one TSV row per config.
+(``endodepth.synthetic.surface_scene``). Prints one TSV row per config and value.
 """
 
 from __future__ import annotations
