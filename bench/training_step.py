@@ -4,15 +4,15 @@
     python bench/training_step.py --configs config/config.yaml --steps 20
     python bench/training_step.py --configs config/config.yaml --autocast off   # force float32
     python bench/training_step.py --configs config/config.yaml --method photometric-ssim
-    python bench/training_step.py --configs config/config.yaml --batch-parts 1 auto  # before/after
+    python bench/training_step.py --configs config/config.yaml --batch-parts 1 null 1 null  # alternating
 
 For each config it builds the fold's training data loader (DataLoader workers as configured),
 the network, layers, losses and optimizer exactly as training does, runs ``--warmup`` steps,
 then times ``--steps`` steps of the training loop (fetch batch, forward both frames, losses,
-backward, clipping, SGD step), once per ``--batch-parts`` value (``auto``: the config's), one
-after the other in one run. Data: the fold's sparse folders (``results/videos/{video}/sparse``)
-when they exist at the config's resolution, otherwise generated videos of that resolution
-(``endodepth.synthetic.surface_scene``). Prints one TSV row per config and value.
+backward, clipping, SGD step), once per ``--batch-parts`` value (``auto``: the config's;
+``null``: one part per thread), one after the other in one run. Data: the fold's sparse
+folders (``results/videos/{video}/sparse``) when they exist at the config's resolution,
+otherwise generated videos of that resolution (``endodepth.synthetic.surface_scene``). Prints one TSV row per config and value.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ def benchmark(
     if autocast:
         config["training"]["autocast"] = autocast
     if batch_parts != "auto":
-        config["training"]["batch_parts"] = int(batch_parts)
+        config["training"]["batch_parts"] = None if batch_parts == "null" else int(batch_parts)
     options = TrainingOptions.from_config(config["training"])
     model_config = ModelOptions.from_config(config["model"])
     videos, source = fold_videos(config)
@@ -175,7 +175,7 @@ def main() -> None:
         "--batch-parts",
         nargs="+",
         default=["auto"],
-        help="batch_parts values to time one after the other (auto: the config's)",
+        help="batch_parts values to time one after the other (auto: the config's; null: one per thread)",
     )
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
