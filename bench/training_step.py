@@ -12,7 +12,8 @@ then times ``--steps`` steps of the training loop (fetch batch, forward both fra
 backward, clipping, SGD step), once per ``--batch-parts`` value (``auto``: the config's;
 ``null``: one part per thread), one after the other in one run. Data: the fold's sparse
 folders (``results/videos/{video}/sparse``) when they exist at the config's resolution,
-otherwise generated videos of that resolution (``endodepth.synthetic.surface_scene``). Prints one TSV row per config and value.
+otherwise generated videos of that resolution (``endodepth.synthetic.surface_scene``). Prints
+one TSV row per config and value.
 """
 
 from __future__ import annotations
