@@ -1,4 +1,5 @@
-"""The first fold of a config as the workflow forms it (``endodepth.folds.fold_videos``)."""
+"""The first fold of a config as the workflow forms it (``endodepth.folds.fold_videos``), and the
+bench scripts' ``--set section.key=value`` overrides of a config."""
 
 from __future__ import annotations
 
@@ -28,3 +29,14 @@ def first_fold(config: dict) -> Fold:
 def sparse_folders(videos: list[str]) -> list[Path]:
     """The workflow's sparse-data folders (``results/videos/{video}/sparse``) of ``videos``."""
     return [ROOT / "results" / "videos" / video / "sparse" for video in videos]
+
+
+def with_overrides(config: dict, settings: list[str]) -> dict:
+    """``config`` with each ``section.key=value`` (YAML value) set."""
+    for setting in settings:
+        name, _, value = setting.partition("=")
+        section, _, key = name.partition(".")
+        if section not in config or not key:
+            raise SystemExit(f"--set {setting}: expected section.key=value with a config section")
+        config[section][key] = yaml.safe_load(value)
+    return config

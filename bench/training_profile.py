@@ -22,6 +22,7 @@ from pathlib import Path
 import pandas as pd
 import torch
 import yaml
+from fold import with_overrides
 from training_step import fold_videos
 
 from endodepth.learning.device import autocast_context
@@ -32,17 +33,6 @@ from endodepth.learning.training import TrainingOptions, make_optimizer
 
 ROOT = Path(__file__).resolve().parents[1]
 PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
-
-
-def with_overrides(config: dict, settings: list[str]) -> dict:
-    """``config`` with each ``section.key=value`` (YAML value) set."""
-    for setting in settings:
-        name, _, value = setting.partition("=")
-        section, _, key = name.partition(".")
-        if section not in config or not key:
-            raise SystemExit(f"--set {setting}: expected section.key=value with a config section")
-        config[section][key] = yaml.safe_load(value)
-    return config
 
 
 class NetworkTimer:

@@ -5,6 +5,7 @@
     python bench/training_step.py --configs config/config.yaml --autocast off   # force float32
     python bench/training_step.py --configs config/config.yaml --method photometric-ssim
     python bench/training_step.py --configs config/config.yaml --batch-parts 1 null 1 null  # alternating
+    python bench/training_step.py --configs config/config.yaml --set training.batch_size=16
 
 For each config it builds the fold's training data loader (DataLoader workers as configured),
 the network, layers, losses and optimizer exactly as training does, runs ``--warmup`` steps,
@@ -27,7 +28,7 @@ from pathlib import Path
 import pandas as pd
 import torch
 import yaml
-from fold import first_fold, sparse_folders
+from fold import first_fold, sparse_folders, with_overrides
 
 from endodepth.learning.batch_parts import BatchParts, intra_op_threads, part_shape
 from endodepth.learning.device import resolve_autocast, resolve_device
@@ -69,8 +70,9 @@ def benchmark(
     autocast: str | None = None,
     method: str = "sfl+dcl",
     batch_parts: str = "auto",
+    settings: tuple[str, ...] = (),
 ) -> dict:
-    config = yaml.safe_load(config_path.read_text())
+    config = with_overrides(yaml.safe_load(config_path.read_text()), list(settings))
     for section, keys in config.get("methods", {}).get(method, {}).items():
         config[section] |= keys
     if autocast:
@@ -172,6 +174,7 @@ def main() -> None:
         "--autocast", choices=["auto", "off", "bf16"], help="instead of the config's autocast"
     )
     parser.add_argument("--method", default="sfl+dcl", help="a method of the config's `methods`")
+    parser.add_argument("--set", action="append", default=[], help="section.key=value")
     parser.add_argument(
         "--batch-parts",
         nargs="+",
@@ -186,7 +189,8 @@ def main() -> None:
         path = path.resolve()
         steps = args.paper_steps if path.name == "paper.yaml" else args.steps
         for parts in args.batch_parts:
-            rows.append(benchmark(path, steps, args.warmup, args.autocast, args.method, parts))
+            row = benchmark(path, steps, args.warmup, args.autocast, args.method, parts, args.set)
+            rows.append(row | {"set": " ".join(args.set)})
             table = pd.DataFrame(rows[-1:]).to_csv(sep="\t", index=False, header=len(rows) == 1)
             print(table, end="")
     slow = [row["config"] for row in rows if row["data_wait_share"] >= 0.1]

@@ -28,8 +28,7 @@ from pathlib import Path
 import pandas as pd
 import torch
 import yaml
-from fold import ROOT, first_fold, sparse_folders, video_sheet
-from training_profile import with_overrides
+from fold import ROOT, first_fold, sparse_folders, video_sheet, with_overrides
 
 from endodepth.evaluation.fold import (
     DenseTruthOptions,
