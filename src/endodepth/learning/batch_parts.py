@@ -64,6 +64,11 @@ def intra_op_threads(count: int) -> Iterator[None]:
         torch.set_num_threads(previous)
 
 
+def _pairs(batch: Batch) -> int:
+    """The pairs of ``batch``: the first dimension of its tensors."""
+    return len(next(iter(batch.values())))
+
+
 def split_batch(batch: Batch, parts: int) -> list[Batch]:
     """``batch`` split along its first (pair) dimension into up to ``parts`` non-empty parts of
     near-equal size, in order."""
@@ -129,10 +134,10 @@ class BatchParts:
         its pairs), weighted by the parts' shares of the pairs; sets each parameter's ``grad`` to
         the gradient of ``scale(loss)``. Returns None, with no gradient set, when a part's loss
         is not finite."""
-        pairs = len(batch["K"])
+        pairs = _pairs(batch)
 
         def part_backward(replica: nn.Module, part: Batch):
-            share = len(part["K"]) / pairs
+            share = _pairs(part) / pairs
             loss, a, b = losses(replica, part)
             if not torch.isfinite(loss):
                 return None
