@@ -24,6 +24,7 @@ import copy
 import math
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -87,6 +88,15 @@ def _sum_in_order(gradients: list[torch.Tensor | None]) -> torch.Tensor | None:
     return total
 
 
+class _PartResult(NamedTuple):
+    """One part's share of the batch's pairs, its ``(loss, a, b)`` and its parameters'
+    gradients (of ``share * loss``)."""
+
+    share: float
+    losses: Losses
+    gradients: tuple[torch.Tensor | None, ...]
+
+
 def _share_parameters(replica: nn.Module, original: nn.Module) -> nn.Module:
     """``replica`` (a deep copy of ``original``) with ``original``'s parameter objects in place
     of its own; its buffers stay its own."""
@@ -99,15 +109,15 @@ def _share_parameters(replica: nn.Module, original: nn.Module) -> nn.Module:
 class BatchParts:
     """Runs a batch of an objective in ``parts`` parts on as many threads at once.
 
-    ``parameters`` are the objective's (shared by every replica, in ``objective.parameters()``
-    order). The caller sets the intra-op thread count (``torch.set_num_threads``), normally one
+    ``count`` is the number of parts; ``parameters`` are the objective's (shared by every
+    replica, in ``objective.parameters()`` order). The caller sets the intra-op thread count (``torch.set_num_threads``), normally one
     thread per part.
     """
 
     def __init__(self, objective: nn.Module, parts: int) -> None:
         if parts < 1:
             raise ValueError(f"training: batch_parts must be at least 1, got {parts}")
-        self.parts = parts
+        self.count = parts
         self.parameters = list(objective.parameters())
         self.replicas = [objective] + [
             _share_parameters(copy.deepcopy(objective), objective) for _ in range(parts - 1)
@@ -119,7 +129,7 @@ class BatchParts:
     def map(self, function: Callable[[nn.Module, Batch], object], batch: Batch) -> list:
         """``function(replica, part)`` for each part of ``batch``, the parts on their own threads;
         the results in the parts' order."""
-        parts = split_batch(batch, self.parts)
+        parts = split_batch(batch, self.count)
         if self.pool is None:
             return [function(self.replicas[0], parts[0])]
         return list(self.pool.map(function, self.replicas, parts))
@@ -142,19 +152,21 @@ class BatchParts:
             if not torch.isfinite(loss):
                 return None
             gradients = torch.autograd.grad(scale(loss * share), self.parameters, allow_unused=True)
-            return share, loss.detach(), a.detach(), b.detach(), gradients
+            return _PartResult(share, (loss.detach(), a.detach(), b.detach()), gradients)
 
         results = self.map(part_backward, batch)
         if any(result is None for result in results):
             return None
         for index, parameter in enumerate(self.parameters):
-            parameter.grad = _sum_in_order([result[4][index] for result in results])
-        return tuple(sum(result[0] * result[term] for result in results) for term in (1, 2, 3))
+            parameter.grad = _sum_in_order([result.gradients[index] for result in results])
+        return tuple(
+            sum(result.share * result.losses[term] for result in results) for term in range(3)
+        )
 
     def average_buffers(self) -> None:
         """Every replica's floating-point buffers (batch-norm running statistics) set to their
         mean over the replicas."""
-        if self.parts == 1:
+        if self.count == 1:
             return
         for buffers in zip(*(replica.buffers() for replica in self.replicas), strict=True):
             if buffers[0].is_floating_point():
