@@ -113,7 +113,9 @@ def test_resumed_training_equals_an_uninterrupted_one(folders, tmp_path) -> None
 
 def test_training_in_two_parts_is_reproducible_and_resumes(folders, tmp_path) -> None:
     """``batch_parts`` 2: the same weights from two runs and from a run resumed after its first
-    epoch; batch norm over half batches changes the weights."""
+    epoch; batch norm over half batches changes the weights. The job's 2 threads become one per
+    part while training and are restored after."""
+    torch.set_num_threads(2)
     options = dataclasses.replace(OPTIONS, batch_parts=2)
     run(folders, tmp_path / "a", options)
     run(folders, tmp_path / "b", options)
@@ -125,7 +127,7 @@ def test_training_in_two_parts_is_reproducible_and_resumes(folders, tmp_path) ->
     run(folders, tmp_path / "one", OPTIONS)
     one, two = weights(tmp_path / "one"), weights(tmp_path / "a")
     assert any(not torch.equal(one[name], two[name]) for name in one)
-    assert torch.get_num_threads() == 1
+    assert torch.get_num_threads() == 2
 
 
 def test_outputs_deleted_after_a_kill_are_restored(folders, tmp_path) -> None:
