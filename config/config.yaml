@@ -90,12 +90,14 @@ model:
   up_layers: [2, 2, 2, 2, 2]
   output: abs
 
-# Sized to train within ~8 minutes on 2 CPU cores (paper values: config/paper.yaml).
+# Sized to train within ~5 minutes on 2 CPU cores (paper values: config/paper.yaml). Adam
+# instead of the paper's SGD, 10 epochs instead of 30: on the validation subject it scored
+# 0.064 SfM abs rel after 10 epochs against SGD's 0.097 after 30 (docs/training.md, "Adam").
 training:
   seed: 0
   objective: sparse_flow
   device: auto
-  epochs: 30
+  epochs: 10
   pairs_per_epoch: 256
   validation_pairs: 64
   batch_size: 8
@@ -115,9 +117,9 @@ training:
   min_reprojection: false
   smoothness: edge_aware
   smoothness_weight: 1.0e-3
-  optimizer: sgd
-  lr_min: 1.0e-4
-  lr_max: 1.0e-3
+  optimizer: adam
+  lr_min: 5.0e-5
+  lr_max: 5.0e-4
   lr_half_cycle_steps: 40
   momentum: 0.9
   grad_clip_norm: 1.0
@@ -142,6 +144,7 @@ methods:
       ssim_weight: 0.0
       smoothness: second_order
       optimizer: adam
+      lr_min: 1.0e-4
       lr_max: 2.0e-4
       frame_interval: [1, 2]
     model: {output: disparity}
@@ -151,6 +154,7 @@ methods:
       ssim_weight: 0.85
       smoothness: edge_aware
       optimizer: adam
+      lr_min: 1.0e-4
       lr_max: 2.0e-4
       frame_interval: [1, 2]
     model: {output: disparity}

@@ -59,7 +59,7 @@ OPTIONS = {
 # predictions, passed as is to the study rule.
 PLAIN_KEYS = {"study.scaling"}
 # Where the default configuration (2-core CPU) deliberately departs from the defaults (the
-# paper's values): a smaller network and a shorter training, and SIFT without doubling the
+# paper's values): a smaller network and a shorter training with Adam, and SIFT without doubling the
 # richly textured embedded frames; see the comments in config.yaml.
 CONFIG_OVERRIDES = {
     "model.first_channels": 32,
@@ -67,12 +67,15 @@ CONFIG_OVERRIDES = {
     "model.bottleneck_layers": 2,
     "model.up_layers": [2, 2, 2, 2, 2],
     "model.output": "abs",
-    "training.epochs": 30,
+    "training.epochs": 10,
     "training.pairs_per_epoch": 256,
     "training.validation_pairs": 64,
     "training.lambda_2_switch_epoch": 3,
     "training.lr_half_cycle_steps": 40,
     "training.grad_clip_norm": 1.0,
+    "training.optimizer": "adam",
+    "training.lr_min": 5.0e-5,
+    "training.lr_max": 5.0e-4,
     "sfm.first_octave": 0,
 }
 # The paper-scale configuration: paper resolution and more data-loader workers on a GPU.
