@@ -92,7 +92,8 @@ model:
 
 # Sized to train within ~5 minutes on 2 CPU cores (paper values: config/paper.yaml). Adam
 # instead of the paper's SGD, 10 epochs instead of 30: on the validation subject it scored
-# 0.064 SfM abs rel after 10 epochs against SGD's 0.097 after 30 (docs/training.md, "Adam").
+# 0.072 SfM abs rel after 10 epochs against SGD's 0.097 after 30, and it trained on every fold
+# (a rate of 5e-4 diverged on one; docs/training.md, "Adam and 10 epochs").
 training:
   seed: 0
   objective: sparse_flow
@@ -118,8 +119,8 @@ training:
   smoothness: edge_aware
   smoothness_weight: 1.0e-3
   optimizer: adam
-  lr_min: 5.0e-5
-  lr_max: 5.0e-4
+  lr_min: 2.0e-5
+  lr_max: 2.0e-4
   lr_half_cycle_steps: 40
   momentum: 0.9
   grad_clip_norm: 1.0

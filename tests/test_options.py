@@ -74,8 +74,8 @@ CONFIG_OVERRIDES = {
     "training.lr_half_cycle_steps": 40,
     "training.grad_clip_norm": 1.0,
     "training.optimizer": "adam",
-    "training.lr_min": 5.0e-5,
-    "training.lr_max": 5.0e-4,
+    "training.lr_min": 2.0e-5,
+    "training.lr_max": 2.0e-4,
     "sfm.first_octave": 0,
 }
 # The paper-scale configuration: paper resolution and more data-loader workers on a GPU.
