@@ -110,8 +110,8 @@ class BatchParts:
     """Runs a batch of an objective in ``parts`` parts on as many threads at once.
 
     ``count`` is the number of parts; ``parameters`` are the objective's (shared by every
-    replica, in ``objective.parameters()`` order). The caller sets the intra-op thread count (``torch.set_num_threads``), normally one
-    thread per part.
+    replica, in ``objective.parameters()`` order). The caller sets the intra-op thread count
+    (``torch.set_num_threads``), normally one thread per part.
     """
 
     def __init__(self, objective: nn.Module, parts: int) -> None:
