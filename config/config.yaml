@@ -78,22 +78,24 @@ sparse_data:
   count: track
 
 # CPU-sized FC-DenseNet (paper and authors' code: first_channels 48, growth 12, 5 x 4 layers,
-# bottleneck 4; see config/paper.yaml). Output `abs` as in the authors' code: with the paper's
-# linear output, training on the default data was unstable (validation SFL 0.09-5.2 across
-# epochs: near-zero predictions blow up the Depth Scaling ratio of eq. 6); with `abs` it fell
-# steadily (docs/training.md).
+# bottleneck 4; see config/paper.yaml). Output `disparity` (depth 1 / (0.01 + 9.99 sigmoid),
+# between 0.1 and 100): the paper's linear output and the authors' `abs` let a pixel's depth
+# reach zero, where the Depth Scaling ratio of eq. 6 explodes; with SGD, clipping at norm 1 kept
+# `abs` stable, with Adam (whose steps clipping does not bound) fold patient1's training diverged
+# on a CPU without bf16 (docs/training.md, "The disparity output").
 model:
   first_channels: 32
   growth: 12
   down_layers: [2, 2, 2, 2, 2]
   bottleneck_layers: 2
   up_layers: [2, 2, 2, 2, 2]
-  output: abs
+  output: disparity
 
 # Sized to train within ~5 minutes on 2 CPU cores (paper values: config/paper.yaml). Adam
 # instead of the paper's SGD, 10 epochs instead of 30: on the validation subject it scored
-# 0.072 SfM abs rel after 10 epochs against SGD's 0.097 after 30, and it trained on every fold
-# (a rate of 5e-4 diverged on one; docs/training.md, "Adam and 10 epochs").
+# 0.072 SfM abs rel after 10 epochs against SGD's 0.097 after 30 (a rate of 5e-4 diverged on
+# one fold; docs/training.md, "Adam and 10 epochs"; with the `abs` output 2e-4 did too, on a CPU
+# without bf16: hence `disparity`).
 training:
   seed: 0
   objective: sparse_flow

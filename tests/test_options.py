@@ -66,7 +66,7 @@ CONFIG_OVERRIDES = {
     "model.down_layers": [2, 2, 2, 2, 2],
     "model.bottleneck_layers": 2,
     "model.up_layers": [2, 2, 2, 2, 2],
-    "model.output": "abs",
+    "model.output": "disparity",
     "training.epochs": 10,
     "training.pairs_per_epoch": 256,
     "training.validation_pairs": 64,
