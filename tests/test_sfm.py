@@ -1,5 +1,7 @@
 """COLMAP SfM through pycolmap on a rendered video: fixed camera, pose convention, trajectory."""
 
+import sqlite3
+
 import cv2
 import numpy as np
 import pandas as pd
@@ -14,6 +16,8 @@ from endodepth.training_data.sfm import (
     SfmError,
     SfmModel,
     SfmOptions,
+    _extract,
+    _match,
     check_chosen,
     colmap_camera_params,
     feature_scale,
@@ -334,3 +338,25 @@ def test_the_failure_bar_counts_the_frames_of_every_segment(split_reconstruction
     alone = quality.assign(segment=segment_rows(quality, FRAMES))
     with pytest.raises(SfmError, match="split: SfM registered 12 of 24 frames"):
         check_chosen(alone, True, options, "split")
+
+
+def matched_distances(database) -> set[int]:
+    """Frame distances of the image pairs that sequential matching stored in ``database``."""
+    with sqlite3.connect(database) as connection:
+        pair_ids = [row[0] for row in connection.execute("SELECT pair_id FROM matches")]
+    largest_image_id = 2147483647  # COLMAP's pair id: image_id1 * this + image_id2
+    return {pair % largest_image_id - pair // largest_image_id for pair in pair_ids}
+
+
+@pytest.mark.parametrize(("quadratic", "distances"), [(False, {1, 2, 3}), (True, {1, 2, 4})])
+def test_quadratic_overlap_replaces_the_linear_neighbours(
+    reconstruction, tmp_path, quadratic, distances
+):
+    """The schema's description of ``overlap`` and ``quadratic_overlap`` (pycolmap 4.2.1)."""
+    folder = reconstruction[3]
+    options = SfmOptions(overlap=3, quadratic_overlap=quadratic)
+    database = tmp_path / "database.db"
+    K = folder.camera().K
+    _extract(database, folder.images, folder.image_names(), folder.mask_path, K, options, 1)
+    _match(database, options, 1)
+    assert matched_distances(database) == distances

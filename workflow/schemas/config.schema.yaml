@@ -207,11 +207,11 @@ properties:
         type: integer
         minimum: 1
         default: 10
-        description: Sequential matching matches each frame with the next `overlap` frames.
+        description: Sequential matching pairs each frame with the frames 1 to `overlap` later; with `quadratic_overlap`, with the frames 1, 2, 4, ..., 2^(overlap - 1) later instead (pycolmap 4.2.1).
       quadratic_overlap:
         type: boolean
         default: true
-        description: Also match frames at quadratic distances 2, 4, 8, ... (COLMAP option).
+        description: Match at the distances 1, 2, 4, ..., 2^(overlap - 1) instead of 1 to `overlap` (pycolmap 4.2.1 replaces the linear neighbours; 100 frames with overlap 10 give 573 pairs at distances 1 to 64).
       min_num_matches:
         type: integer
         minimum: 5
