@@ -3,6 +3,7 @@ bench scripts' ``--set section.key=value`` overrides of a config."""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import pandas as pd
@@ -40,3 +41,13 @@ def with_overrides(config: dict, settings: list[str]) -> dict:
             raise SystemExit(f"--set {setting}: expected section.key=value with a config section")
         config[section][key] = yaml.safe_load(value)
     return config
+
+
+def add_configs_option(parser: argparse.ArgumentParser) -> None:
+    """``--configs``: the config files to measure, by default the CPU and the paper config."""
+    parser.add_argument(
+        "--configs",
+        nargs="+",
+        type=Path,
+        default=[ROOT / "config" / "config.yaml", ROOT / "config" / "paper.yaml"],
+    )

@@ -18,16 +18,14 @@ and rate.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import pandas as pd
 import torch
 import yaml
+from fold import add_configs_option
 from torch.utils.flop_counter import FlopCounterMode
 
 from endodepth.learning.model import FCDenseNet, ModelOptions
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def pair_flops(config: dict) -> int:
@@ -48,12 +46,7 @@ def study_pairs(config: dict) -> int:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument(
-        "--configs",
-        nargs="+",
-        type=Path,
-        default=[ROOT / "config" / "config.yaml", ROOT / "config" / "paper.yaml"],
-    )
+    add_configs_option(parser)
     parser.add_argument("--tflops", nargs="+", type=float, default=[10.0, 30.0, 100.0])
     args = parser.parse_args()
     torch.set_num_threads(1)

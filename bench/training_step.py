@@ -28,7 +28,7 @@ from pathlib import Path
 import pandas as pd
 import torch
 import yaml
-from fold import first_fold, sparse_folders, with_overrides
+from fold import add_configs_option, first_fold, sparse_folders, with_overrides
 
 from endodepth.learning.batch_parts import BatchParts, intra_op_threads, part_shape
 from endodepth.learning.device import resolve_autocast, resolve_device
@@ -160,12 +160,7 @@ def time_steps(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument(
-        "--configs",
-        nargs="+",
-        type=Path,
-        default=[ROOT / "config" / "config.yaml", ROOT / "config" / "paper.yaml"],
-    )
+    add_configs_option(parser)
     parser.add_argument("--steps", type=int, default=10, help="timed steps per config")
     parser.add_argument("--paper-steps", type=int, default=2, help="timed steps for paper.yaml")
     parser.add_argument("--warmup", type=int, default=1)
