@@ -1,7 +1,8 @@
 """End-to-end on real footage: a folder of real in-vivo sinus frames (already undistorted,
 1920x1080) with a known intrinsics file and the authors' field-of-view mask, a segment of it at
 a reduced processing width, through calibrate, undistort and SfM to sparse data, with the real
-pycolmap (../shared/data/real_sinus_dev, see its SOURCE.txt)."""
+pycolmap (../shared/data/real_sinus_dev, see its SOURCE.txt), and a second row of the folder
+through inference with no SfM."""
 
 import json
 import os
@@ -11,10 +12,12 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 import yaml
 from workflow_runner import REPOSITORY, snakemake
 
 from endodepth.grid import read_grid
+from endodepth.learning.model import FCDenseNet, ModelOptions
 from endodepth.training_data.sparse_video import load_sparse_video
 
 SHARED = Path(os.environ.get("ENDODEPTH_SHARED", REPOSITORY.parent / "shared"))
@@ -95,3 +98,33 @@ def test_sfm_and_sparse_data_at_the_processing_resolution(workdir):
     np.testing.assert_allclose(grid.undistorted_from_raw(raw_uv), undistorted_uv, atol=1e-6)
     sparse = load_sparse_video(video / "sparse")
     assert len(sparse) == chosen["registered"]
+
+
+def test_depth_of_the_real_frame_folder_without_sfm(workdir):
+    """The application phase on the real frames: a model of the config's size (untrained; the
+    format ``load_model`` reads) in ``results/tiny/``, then ``infer`` on the video ``other``,
+    whose SfM never ran: depth, 16-bit PNG and preview for each frame of the segment."""
+    config = yaml.safe_load((workdir / "config/config.yaml").read_text())
+    options = ModelOptions.from_config(config["model"])
+    torch.manual_seed(0)
+    (workdir / "results/tiny").mkdir()
+    state = {"state_dict": FCDenseNet(options).state_dict(), "model": options.to_dict()}
+    torch.save(state, workdir / "results/tiny/model.pt")
+    target = "results/inference/tiny/other"
+    result = snakemake(workdir, target)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert not (workdir / "results/videos/other/sfm").exists()
+    out = workdir / target
+    stems = [f"{index:06d}" for index in range(FIRST, END)]
+    assert sorted(p.stem for p in (out / "depth").glob("*.npz")) == stems
+    assert sorted(p.stem for p in (out / "depth_png").glob("*.png")) == stems
+    with np.load(out / "depth" / f"{stems[0]}.npz") as data:
+        depth = data["depth"]
+    assert depth.shape == (HEIGHT, WIDTH)  # the undistorted grid at the processing width
+    assert np.isfinite(depth).any() and (depth[np.isfinite(depth)] > 0).all()
+    capture = cv2.VideoCapture(str(out / "preview.mp4"))
+    count = 0
+    while capture.read()[0]:
+        count += 1
+    capture.release()
+    assert count == END - FIRST
