@@ -440,6 +440,10 @@ CONFIG_CASES = {
         {"folds": {"test": ["p1"], "validation": ["p1"]}},
         [r"patients \['p1'\] are both test patients and validation subjects"],
     ),
+    "test_without_validation": (
+        {"folds": {"test": ["p1"], "validation": []}},
+        [r"test patients \['p1'\] but no validation subject"],
+    ),
     "frame_interval": ({"training": {"frame_interval": [30, 5]}}, [r"frame_interval is \[30, 5\]"]),
     "lr_order": (
         {"training": {"lr_min": 0.01, "lr_max": 0.001}},

@@ -48,7 +48,7 @@ def workdir(tmp_path_factory) -> Path:
         f"other\tr2\tsinus\t{FRAMES}\t{FIRST}\t{END}\tinference\n"
     )
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
-    config["folds"] = {"test": ["r1"], "validation": ["r2"]}
+    config["folds"] = {"test": [], "validation": []}  # no training: data and inference only
     config["undistort"]["processing_width"] = WIDTH
     config["sfm"]["first_octave"] = -1  # real tissue (README, step 2)
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
@@ -63,6 +63,14 @@ def test_known_intrinsics_become_the_calibration_without_a_board(workdir):
     assert calibration["rms_px"] is None and calibration["views_used"] is None
     planned = snakemake(workdir, "-n", "results/videos/real/sparse_stats.tsv")
     assert "Nothing to be done" in planned.stdout + planned.stderr  # calibrate is not rerun
+
+
+def test_without_folds_the_default_target_is_every_videos_training_data(workdir):
+    planned = snakemake(workdir, "-n")
+    assert planned.returncode == 0, planned.stderr[-3000:]
+    for name in ["sparse_stats.tsv", "sfm_figure.png"]:  # of the row not built yet
+        assert f"results/videos/other/{name}" in planned.stdout
+    assert "rule train:" not in planned.stdout and "rule report:" not in planned.stdout
 
 
 def test_frames_are_the_resized_segment_unchanged_with_the_given_mask(workdir):

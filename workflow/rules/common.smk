@@ -100,6 +100,11 @@ def check_folds(sheet, folds):
                 f"config folds.{role}: patients {unknown} are not in the video sheet "
                 f"{config['videos']} (known: {sorted(patients)})"
             )
+    if folds["test"] and not folds["validation"]:
+        raise ValueError(
+            f"config folds: test patients {folds['test']} but no validation subject; the "
+            "validation loss selects each fold's model: name a patient in folds.validation"
+        )
     both = sorted(set(folds["test"]) & set(folds["validation"]))
     if both:
         raise ValueError(
@@ -279,6 +284,11 @@ def fold_validation_sparse(wildcards):
 
 
 def final_targets():
+    """Every fold's evaluation and the report; without folds, every video's training data and
+    SfM figure."""
+    if not config["folds"]["test"]:
+        files = ["sparse_stats.tsv", "sfm_figure.png"]
+        return [f"results/videos/{v}/{f}" for v in videos.index for f in files]
     evaluations = [f"results/fold_{p}/eval.csv" for p in config["folds"]["test"]]
     return evaluations + ["results/report/report.md"]
 

@@ -21,13 +21,11 @@ properties:
       test:
         type: array
         items: {type: string}
-        minItems: 1
-        description: Test patients; each gives a fold `results/fold_{patient}/`.
+        description: Test patients; each gives a fold `results/fold_{patient}/`. Empty for a configuration without training (training data and inference only).
       validation:
         type: array
         items: {type: string}
-        minItems: 1
-        description: Validation subjects (never trained on, never tested); model selection uses their loss.
+        description: Validation subjects (never trained on, never tested); model selection uses their loss. Needed when `test` names a patient.
   synthetic:
     type: object
     additionalProperties: false
