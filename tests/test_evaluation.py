@@ -1,5 +1,7 @@
 """Fold evaluation: grid mappings against OpenCV's projection, metrics against hand values."""
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pandas as pd
@@ -108,6 +110,21 @@ def test_sfm_evaluation_of_a_prediction_right_up_to_scale_is_perfect():
         for scaling in ["depth_scaling", "median"]:
             assert values[(frame, scaling, "abs_rel")] == pytest.approx(0.0, abs=1e-6)
             assert values[(frame, scaling, "delta_1.25")] == 1.0
+
+
+def test_sfm_evaluation_scores_each_sfm_segment_in_its_own_scale():
+    """A video SfM split in two: each segment has its own world scale (here 40x apart), and the
+    per-frame scaling scores a prediction right up to scale as perfect in both."""
+    depth = np.random.default_rng(3).uniform(5, 40, (16, 24))
+    video = tiny_video(depth)
+    observations = video.observations.copy()
+    observations.loc[observations.frame_pos == 1, "depth"] *= 40.0
+    video = replace(video, observations=observations, segment=np.array([0, 1]))
+    table = sfm_evaluation("v", np.stack([depth, depth]) / 7.0, video, PredictionOptions())
+    values = table.set_index(["frame", "scaling", "metric"])["value"]
+    for frame in [3, 8]:
+        for scaling in ["depth_scaling", "median"]:
+            assert values[(frame, scaling, "abs_rel")] == pytest.approx(0.0, abs=1e-6)
 
 
 def test_sfm_evaluation_matches_hand_computed_abs_rel():
