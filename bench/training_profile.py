@@ -10,7 +10,9 @@ prints one TSV row each: seconds per step split into ``data`` (the loader), ``ne
 FC-DenseNet forward of both frames, measured by hooks on the model), ``losses`` (the rest of the
 forward: Depth Scaling, Flow from Depth, Depth Warping, SFL, DCL), ``backward`` and ``step``
 (clipping and SGD, `sgd`), with the whole step (`step_s`) and pairs/s. ``--set section.key=value`` (YAML values) overrides the config,
-e.g. to compare network sizes.
+e.g. to compare network sizes. ``--operators N`` also records the timed steps with
+``torch.profiler`` and prints, per precision, the N operators with the most self CPU time and
+their share of it (the profiler slows the steps a little; the TSV row is then of profiled steps).
 """
 
 from __future__ import annotations
@@ -51,7 +53,19 @@ class NetworkTimer:
         self.seconds += time.perf_counter() - self._start
 
 
-def profile(config: dict, precision: str, steps: int, warmup: int) -> dict:
+def operator_shares(recorder: torch.profiler.profile, count: int) -> pd.DataFrame:
+    """The ``count`` operators with the most self CPU time, with their share of the total."""
+    events = [(e.key, e.self_cpu_time_total, e.count) for e in recorder.key_averages()]
+    table = pd.DataFrame(events, columns=["operator", "self_us", "calls"])
+    table["share"] = table["self_us"] / table["self_us"].sum()
+    table["self_s"] = table["self_us"] / 1e6
+    top = table.sort_values("self_us", ascending=False).head(count)
+    return top[["operator", "calls", "self_s", "share"]]
+
+
+def profile(
+    config: dict, precision: str, steps: int, warmup: int, operators: int = 0
+) -> tuple[dict, pd.DataFrame | None]:
     options = TrainingOptions.from_config(config["training"])
     model_options = ModelOptions.from_config(config["model"])
     videos, source = fold_videos(config)
@@ -72,7 +86,11 @@ def profile(config: dict, precision: str, steps: int, warmup: int) -> dict:
     autocast = autocast_context(torch.device("cpu"), PRECISIONS[precision])
     totals = dict.fromkeys(["data", "network", "losses", "backward", "sgd"], 0.0)
     batches = iter(loader)
+    activities = [torch.profiler.ProfilerActivity.CPU]
+    recorder = torch.profiler.profile(activities=activities) if operators else None
     for index in range(steps + warmup):
+        if recorder is not None and index == warmup:
+            recorder.start()
         timer.seconds = 0.0
         t0 = time.perf_counter()
         batch = next(batches)
@@ -93,12 +111,16 @@ def profile(config: dict, precision: str, steps: int, warmup: int) -> dict:
             totals["backward"] += t3 - t2
             totals["sgd"] += t4 - t3
     seconds = sum(totals.values())
-    return (
+    row = (
         {"precision": precision, "data": source, "threads": torch.get_num_threads()}
         | {"parameters": parameter_count(model), "batch_size": options.batch_size}
         | {f"{name}_s": value / steps for name, value in totals.items()}
         | {"step_s": seconds / steps, "pairs_per_s": steps * options.batch_size / seconds}
     )
+    if recorder is None:
+        return row, None
+    recorder.stop()
+    return row, operator_shares(recorder, operators)
 
 
 def main() -> None:
@@ -111,11 +133,20 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--warmup", type=int, default=2)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--operators", type=int, default=0, help="top N operators (profiler)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     config = with_overrides(yaml.safe_load(args.config.read_text()), args.set)
-    rows = [profile(config, precision, args.steps, args.warmup) for precision in args.precisions]
+    results = [
+        profile(config, precision, args.steps, args.warmup, args.operators)
+        for precision in args.precisions
+    ]
+    rows = [row for row, _ in results]
     print(pd.DataFrame(rows).to_csv(sep="\t", index=False, float_format="%.4g"), end="")
+    for precision, (_, shares) in zip(args.precisions, results, strict=True):
+        if shares is not None:
+            print(f"\n{precision}: operators by self CPU time")
+            print(shares.to_csv(sep="\t", index=False, float_format="%.3g"), end="")
 
 
 if __name__ == "__main__":
