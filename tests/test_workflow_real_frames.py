@@ -1,8 +1,9 @@
 """End-to-end on real footage: a folder of real in-vivo sinus frames (already undistorted,
 1920x1080) with a known intrinsics file and the authors' field-of-view mask, a segment of it at
-a reduced processing width, through calibrate, undistort and SfM to sparse data, with the real
-pycolmap (../shared/data/real_sinus_dev, see its SOURCE.txt), and a second row of the folder
-through inference with no SfM."""
+its camera's processing width (the camera sheet's column), through calibrate, undistort and SfM
+to sparse data, with the real pycolmap (../shared/data/real_sinus_dev, see its SOURCE.txt);
+and a second row of the folder, of a camera at the config's processing width, through
+inference with no SfM."""
 
 import json
 import os
@@ -25,6 +26,7 @@ FRAMES = SHARED / "data" / "real_sinus_dev"
 INTRINSICS = {"width": 1920, "height": 1080, "fx": 677.171, "fy": 677.171, "cx": 872.127}
 INTRINSICS |= {"cy": 471.918, "distortion": [0, 0, 0, 0, 0]}  # camera_intrinsics_per_view
 WIDTH, HEIGHT = 320, 180  # the processing resolution: 1920x1080 scaled by 1/6
+CONFIG_WIDTH, CONFIG_HEIGHT = 160, 90  # the config's, for the camera without a width of its own
 FIRST, END = 4584, 4604  # a 20-frame segment of the 35 (end exclusive)
 
 pytestmark = [
@@ -39,17 +41,20 @@ def workdir(tmp_path_factory) -> Path:
     (root / "config").mkdir()
     (root / "data").mkdir()
     (root / "data/sinus.yaml").write_text(yaml.safe_dump(INTRINSICS))
+    mask = FRAMES / "undistorted_mask.bmp"
     (root / "config/cameras.tsv").write_text(
-        f"camera\tintrinsics\tfov_mask\nsinus\tdata/sinus.yaml\t{FRAMES / 'undistorted_mask.bmp'}\n"
+        "camera\tintrinsics\tfov_mask\tprocessing_width\n"
+        f"sinus\tdata/sinus.yaml\t{mask}\t{WIDTH}\n"  # the camera's own processing width
+        f"sinus_config\tdata/sinus.yaml\t{mask}\t\n"  # the config's
     )
     (root / "config/videos.tsv").write_text(
         "video\tpatient\tcamera\tvideo_file\tstart\tend\trole\n"
         f"real\tr1\tsinus\t{FRAMES}\t{FIRST}\t{END}\tinference\n"
-        f"other\tr2\tsinus\t{FRAMES}\t{FIRST}\t{END}\tinference\n"
+        f"other\tr2\tsinus_config\t{FRAMES}\t{FIRST}\t{END}\tinference\n"
     )
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
     config["folds"] = {"test": [], "validation": []}  # no training: data and inference only
-    config["undistort"]["processing_width"] = WIDTH
+    config["undistort"]["processing_width"] = CONFIG_WIDTH  # cameras without their own
     config["sfm"]["first_octave"] = -1  # real tissue (README, step 2)
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
     result = snakemake(root, "results/videos/real/sparse_stats.tsv")
@@ -128,7 +133,7 @@ def test_depth_of_the_real_frame_folder_without_sfm(workdir):
     assert sorted(p.stem for p in (out / "depth_png").glob("*.png")) == stems
     with np.load(out / "depth" / f"{stems[0]}.npz") as data:
         depth = data["depth"]
-    assert depth.shape == (HEIGHT, WIDTH)  # the undistorted grid at the processing width
+    assert depth.shape == (CONFIG_HEIGHT, CONFIG_WIDTH)  # the config's processing width
     assert np.isfinite(depth).any() and (depth[np.isfinite(depth)] > 0).all()
     capture = cv2.VideoCapture(str(out / "preview.mp4"))
     count = 0

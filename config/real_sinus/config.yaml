@@ -5,7 +5,5 @@
 videos: config/real_sinus/videos.tsv
 cameras: config/real_sinus/cameras.tsv
 folds: {test: [], validation: []}  # no training here: training data and inference only
-undistort:
-  processing_width: 720  # 1920x1080 frames to 720x405: SfM, sparse data and depth at this size
 sfm:
   first_octave: -1  # SIFT on the doubled image: real tissue needs it (docs/training-data.md)

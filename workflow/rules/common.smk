@@ -255,6 +255,14 @@ def undistort_inputs(wildcards):
     return inputs
 
 
+def undistort_section(wildcards):
+    """Config ``undistort`` with the camera's own ``processing_width`` where its row sets one."""
+    width = cameras.loc[video_row(wildcards)["camera"], "processing_width"]
+    if width is None:
+        return config["undistort"]
+    return config["undistort"] | {"processing_width": int(width)}
+
+
 def video_segment(wildcards):
     """The video's segment: source indices start (inclusive), end (exclusive or None), stride."""
     row = video_row(wildcards)

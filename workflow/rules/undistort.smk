@@ -17,7 +17,7 @@ rule undistort:
         mem_mb=2000,
         runtime=20,
     params:
-        undistort=config["undistort"],
+        undistort=undistort_section,
         segment=video_segment,
     script:
         "../scripts/undistort.py"

@@ -36,3 +36,7 @@ properties:
   fov_mask:
     type: string
     description: Optional field-of-view mask image of the recorded frames (non-zero inside, the frames' size), used instead of the mask computed from the video.
+  processing_width:
+    type: integer
+    minimum: 16
+    description: Optional width (pixels) this camera's frames are resized to before undistortion, the height scaled alike (fx' = fx s, cx' = (cx + 0.5) s - 0.5); SfM, the training data and inference work at this size. Empty takes the config's undistort.processing_width (null there, as recorded).

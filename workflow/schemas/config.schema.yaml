@@ -165,7 +165,7 @@ properties:
         type: [integer, "null"]
         minimum: 16
         default: null
-        description: Width (pixels) the frames are resized to before undistortion, the height scaled alike (cv2.resize INTER_AREA; fx' = fx s, cx' = (cx + 0.5) s - 0.5); SfM and the training data work at this size. null, as recorded.
+        description: Width (pixels) the frames are resized to before undistortion, the height scaled alike (cv2.resize INTER_AREA; fx' = fx s, cx' = (cx + 0.5) s - 0.5); SfM and the training data work at this size. null, as recorded. A camera sheet row's processing_width replaces it for that camera's videos.
   sfm:
     type: object
     additionalProperties: false
