@@ -11,6 +11,7 @@ from endodepth.learning.model import (
     ModelOptions,
     load_model,
     parameter_count,
+    save_model,
     to_network_input,
 )
 
@@ -65,7 +66,7 @@ def test_rejects_sizes_the_network_cannot_halve() -> None:
 def test_saved_model_loads_with_weights_only(tmp_path) -> None:
     model = FCDenseNet(SMALL)
     path = tmp_path / "model.pt"
-    torch.save({"state_dict": model.state_dict(), "model": SMALL.to_dict()}, path)
+    save_model(model, path)
     loaded = load_model(path)
     image = torch.randn(1, 3, 16, 16)
     torch.testing.assert_close(loaded(image), model.eval()(image))

@@ -17,8 +17,8 @@ import yaml
 from training_data_scene import render_checkerboard, render_terrain
 from workflow_runner import REPOSITORY, snakemake
 
-from endodepth.learning.model import FCDenseNet, ModelOptions
-from endodepth.video import write_video
+from endodepth.learning.model import FCDenseNet, ModelOptions, save_model
+from endodepth.video import read_frames, write_video
 
 pytestmark = pytest.mark.slow
 
@@ -49,8 +49,7 @@ def workdir(tmp_path_factory) -> Path:
     torch.manual_seed(0)
     options = ModelOptions.from_config(config["model"])
     (root / "results/tiny").mkdir(parents=True)
-    model = FCDenseNet(options)
-    torch.save({"state_dict": model.state_dict(), "model": options.to_dict()}, root / "results/tiny/model.pt")  # fmt: skip
+    save_model(FCDenseNet(options), root / "results/tiny/model.pt")
     return root
 
 
@@ -78,9 +77,4 @@ def test_inference_needs_no_sfm_and_writes_every_frame(workdir):
     log = (workdir / "logs/infer/tiny/v1.log").read_text()
     assert "frames/s" in log and "network grid 96x64" in log
     assert (workdir / "benchmarks/infer/tiny/v1.tsv").is_file()
-    capture = cv2.VideoCapture(str(out / "preview.mp4"))
-    count = 0
-    while capture.read()[0]:
-        count += 1
-    capture.release()
-    assert count == FRAMES
+    assert len(read_frames(out / "preview.mp4")) == FRAMES  # OpenCV reads it back

@@ -18,8 +18,9 @@ import yaml
 from workflow_runner import REPOSITORY, snakemake
 
 from endodepth.grid import read_grid
-from endodepth.learning.model import FCDenseNet, ModelOptions
+from endodepth.learning.model import FCDenseNet, ModelOptions, save_model
 from endodepth.training_data.sparse_video import load_sparse_video
+from endodepth.video import read_frames
 
 SHARED = Path(os.environ.get("ENDODEPTH_SHARED", REPOSITORY.parent / "shared"))
 FRAMES = SHARED / "data" / "real_sinus_dev"
@@ -120,9 +121,7 @@ def test_depth_of_the_real_frame_folder_without_sfm(workdir):
     config = yaml.safe_load((workdir / "config/config.yaml").read_text())
     options = ModelOptions.from_config(config["model"])
     torch.manual_seed(0)
-    (workdir / "results/tiny").mkdir()
-    state = {"state_dict": FCDenseNet(options).state_dict(), "model": options.to_dict()}
-    torch.save(state, workdir / "results/tiny/model.pt")
+    save_model(FCDenseNet(options), workdir / "results/tiny/model.pt")
     target = "results/inference/tiny/other"
     result = snakemake(workdir, target)
     assert result.returncode == 0, result.stderr[-3000:]
@@ -135,9 +134,4 @@ def test_depth_of_the_real_frame_folder_without_sfm(workdir):
         depth = data["depth"]
     assert depth.shape == (CONFIG_HEIGHT, CONFIG_WIDTH)  # the config's processing width
     assert np.isfinite(depth).any() and (depth[np.isfinite(depth)] > 0).all()
-    capture = cv2.VideoCapture(str(out / "preview.mp4"))
-    count = 0
-    while capture.read()[0]:
-        count += 1
-    capture.release()
-    assert count == END - FIRST
+    assert len(read_frames(out / "preview.mp4")) == END - FIRST  # OpenCV reads it back

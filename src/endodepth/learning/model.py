@@ -23,13 +23,16 @@ import numpy as np
 import torch
 from torch import nn
 
+from endodepth.atomic import atomic_path
 from endodepth.options import StageOptions
 
 __all__ = [
     "FCDenseNet",
     "ModelOptions",
     "load_model",
+    "model_state",
     "parameter_count",
+    "save_model",
     "size_divisor",
     "to_network_input",
 ]
@@ -210,6 +213,19 @@ def to_network_input(images: np.ndarray | torch.Tensor) -> torch.Tensor:
     if images.ndim != 4 or images.shape[-1] != 3 or images.dtype != torch.uint8:
         raise ValueError(f"expected (N, H, W, 3) uint8 frames, got {tuple(images.shape)}")
     return images.permute(0, 3, 1, 2).float().div(127.5).sub(1.0)
+
+
+def model_state(model: FCDenseNet) -> dict:
+    """What a ``model.pt`` holds (:func:`load_model` reads it): ``state_dict`` and the
+    architecture ``model`` (:meth:`ModelOptions.to_dict`)."""
+    return {"state_dict": model.state_dict(), "model": model.config.to_dict()}
+
+
+def save_model(model: FCDenseNet, path: str | Path) -> None:
+    """Write ``model`` to ``path`` as a ``model.pt`` (:func:`model_state`), under a temporary
+    name renamed when complete; e.g. a model trained elsewhere for ``infer``."""
+    with atomic_path(path) as partial:
+        torch.save(model_state(model), partial)
 
 
 def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> FCDenseNet:

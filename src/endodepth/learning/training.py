@@ -40,7 +40,7 @@ from endodepth.learning.batch_parts import (
 )
 from endodepth.learning.device import autocast_context, resolve_autocast, resolve_device
 from endodepth.learning.losses import overall_loss
-from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
+from endodepth.learning.model import FCDenseNet, ModelOptions, model_state, parameter_count
 from endodepth.learning.objectives import Objective, make_objective
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
 from endodepth.learning.training_options import TrainingOptions
@@ -589,7 +589,7 @@ class Trainer:
     def save(self, epoch: int, val_loss: float) -> None:
         """After an epoch: ``best.pt`` when ``val_loss`` is the best so far, then ``last.pt``
         (everything :meth:`resume` restores, the curves so far included)."""
-        state = {"state_dict": self.model.state_dict(), "model": self.model_config.to_dict()}
+        state = model_state(self.model)
         if val_loss < self.best_val_loss:
             self.best_val_loss = val_loss
             best = state | {"epoch": epoch, "val_loss": val_loss}
