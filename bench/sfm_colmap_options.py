@@ -41,7 +41,7 @@ VARIANTS: dict[str, list[Setting]] = {
     "ba1": [("GlobalPipelineOptions", lambda o: setattr(o.mapper, "ba_num_iterations", 1))],
 }
 ORIGINALS = {
-    name: getattr(pycolmap, name) for _, settings in VARIANTS.items() for name, _ in settings
+    name: getattr(pycolmap, name) for settings in VARIANTS.values() for name, _ in settings
 }
 
 

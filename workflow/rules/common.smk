@@ -260,7 +260,7 @@ def undistort_section(wildcards):
     width = cameras.loc[video_row(wildcards)["camera"], "processing_width"]
     if width is None:
         return config["undistort"]
-    return config["undistort"] | {"processing_width": int(width)}
+    return config["undistort"] | {"processing_width": width}
 
 
 def video_segment(wildcards):
