@@ -82,12 +82,10 @@ sparse_data:
 # between 0.1 and 100): the paper's linear output and the authors' `abs` let a pixel's depth
 # reach zero, where the Depth Scaling ratio of eq. 6 explodes; with SGD, clipping at norm 1 kept
 # `abs` stable, with Adam (whose steps clipping does not bound) fold patient1's training diverged
-# on a CPU without bf16 (docs/training.md, "The disparity output"). Growth 8 instead of 12: as
-# accurate on the validation subject with half the work (docs/training.md, "Growth 8 and two
-# parts of the batch").
+# on a CPU without bf16 (docs/training.md, "The disparity output").
 model:
   first_channels: 32
-  growth: 8
+  growth: 12
   down_layers: [2, 2, 2, 2, 2]
   bottleneck_layers: 2
   up_layers: [2, 2, 2, 2, 2]
@@ -130,7 +128,7 @@ training:
   grad_clip_norm: 1.0
   channels_last: true
   autocast: auto
-  batch_parts: null  # one part per thread on a CPU, 1.5x faster without bf16 (docs/training.md)
+  batch_parts: 1  # null: one part per thread on a CPU: faster, a little less accurate (docs/throughput.md)
   num_workers: 1
   log_every_s: 30
 

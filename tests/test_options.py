@@ -59,11 +59,10 @@ OPTIONS = {
 # predictions, passed as is to the study rule.
 PLAIN_KEYS = {"study.scaling"}
 # Where the default configuration (2-core CPU) deliberately departs from the defaults (the
-# paper's values): a smaller network, a shorter training with Adam in parts of the batch, and SIFT
-# without doubling the richly textured embedded frames; see the comments in config.yaml.
+# paper's values): a smaller network and a shorter training with Adam, and SIFT without doubling the
+# richly textured embedded frames; see the comments in config.yaml.
 CONFIG_OVERRIDES = {
     "model.first_channels": 32,
-    "model.growth": 8,
     "model.down_layers": [2, 2, 2, 2, 2],
     "model.bottleneck_layers": 2,
     "model.up_layers": [2, 2, 2, 2, 2],
@@ -77,7 +76,6 @@ CONFIG_OVERRIDES = {
     "training.optimizer": "adam",
     "training.lr_min": 2.0e-5,
     "training.lr_max": 2.0e-4,
-    "training.batch_parts": None,
     "sfm.first_octave": 0,
 }
 # The paper-scale configuration: paper resolution and more data-loader workers on a GPU.
