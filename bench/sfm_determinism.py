@@ -1,14 +1,18 @@
 """Reproducibility and price of SfM's deterministic mode (``sfm.deterministic``, docs/training-data.md).
 
-Reconstructs the same undistorted video ``--repeats`` times in each mode, deterministic (one
-thread) and multi-threaded (``--threads``), the two modes taking turns (so that a change of the
-machine's load falls on both), and prints one row per run: the mode, wall and CPU seconds (all
+Reconstructs the same undistorted video ``--repeats`` times in each of three modes, taking
+turns (so that a change of the machine's load falls on all): deterministic on one thread,
+deterministic on ``--threads`` (extraction and matching on all of them, mapping on one) and
+not deterministic on ``--threads``. Prints one row per run: the mode, wall and CPU seconds (all
 threads), registered frames, points, and a fingerprint (SHA-1 of the point coordinates and the
-camera poses, as :func:`endodepth.training_data.sfm.read_model` reads them). Identical fingerprints
-within a mode mean identical models. Run from the workflow's working directory after
-``undistort``::
+camera poses, as :func:`endodepth.training_data.sfm.read_model` reads them). Identical
+fingerprints mean identical models: within a mode, and between the two deterministic modes.
+``--set`` overrides an ``sfm`` option (YAML value), e.g. ``--set first_octave=0`` as
+``config/config.yaml`` has it. The folder is an undistorted video (run from the workflow's
+working directory after ``undistort``) or a folder in the authors' layout, the real frames::
 
     python bench/sfm_determinism.py results/videos/patient1/undistorted --frames 40 --repeats 3
+    python bench/sfm_determinism.py ../shared/data/real_sinus_dev --repeats 2
 """
 
 from __future__ import annotations
@@ -17,11 +21,13 @@ import argparse
 import hashlib
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
+from sfm_overrides import add_set_option, sfm_overrides
 
+from endodepth.evaluation.sfm_reference import read_reference
 from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct
 from endodepth.training_data.undistortion import read_undistorted
 
@@ -34,16 +40,31 @@ def fingerprint(model_folder: Path) -> str:
     return digest.hexdigest()[:12]
 
 
+def frames_of(folder: Path) -> tuple[Path, list[str], Path, np.ndarray]:
+    """Image folder, frame names, mask and ``K: (3, 3)`` of an undistorted video folder, or of a
+    folder in the authors' layout (``../shared/data/real_sinus_dev``)."""
+    if (folder / "camera_intrinsics_per_view").exists():
+        reference = read_reference(folder)
+        return reference.folder, reference.image_names, reference.mask_path, reference.K
+    undistorted = read_undistorted(folder)
+    return (
+        Path(undistorted.images),
+        undistorted.image_names(),
+        Path(undistorted.mask_path),
+        undistorted.camera().K,
+    )
+
+
 def run(folder: Path, frames: int, options: SfmOptions, threads: int) -> dict:
     """One reconstruction of the first ``frames`` frames of ``folder``: time, size, fingerprint."""
-    undistorted = read_undistorted(folder)
+    images, names, mask, K = frames_of(folder)
     with tempfile.TemporaryDirectory(prefix="sfm-determinism-") as work:
         start, cpu_start = time.perf_counter(), time.process_time()
         quality = reconstruct(
-            undistorted.images,
-            undistorted.image_names()[:frames],
-            undistorted.mask_path,
-            undistorted.camera().K,
+            images,
+            names[:frames],
+            mask,
+            K,
             Path(work) / "sfm",
             options,
             threads=threads,
@@ -62,17 +83,25 @@ def run(folder: Path, frames: int, options: SfmOptions, threads: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folder", type=Path, help="an undistorted video folder")
+    parser.add_argument("folder", type=Path, help="an undistorted video folder, or the real frames")
     parser.add_argument("--frames", type=int, default=40, help="first frames to reconstruct")
     parser.add_argument("--repeats", type=int, default=3, help="runs per mode")
-    parser.add_argument("--threads", type=int, default=2, help="threads of the multi-threaded mode")
+    parser.add_argument(
+        "--threads", type=int, default=2, help="threads of the multi-threaded modes"
+    )
+    add_set_option(parser)
     args = parser.parse_args()
+    overrides = sfm_overrides(args.set)
+    modes = {
+        "deterministic, 1 thread": (True, 1),
+        f"deterministic, {args.threads} threads": (True, args.threads),
+        f"not deterministic, {args.threads} threads": (False, args.threads),
+    }
     rows = []
     for repeat in range(args.repeats):
-        for deterministic in (True, False):
-            options = replace(SfmOptions(), deterministic=deterministic)
-            row = run(args.folder, args.frames, options, args.threads)
-            mode = "deterministic (1 thread)" if deterministic else f"{args.threads} threads"
+        for mode, (deterministic, threads) in modes.items():
+            options = SfmOptions.from_config(overrides | {"deterministic": deterministic})
+            row = run(args.folder, args.frames, options, threads)
             rows.append({"mode": mode, "run": repeat, **row})
             print(rows[-1], flush=True)
     table = pd.DataFrame(rows)
