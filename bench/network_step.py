@@ -1,12 +1,14 @@
 """A forward and backward of the depth network alone, eager against ``torch.compile``.
 
     python bench/network_step.py [--threads 2] [--batch 16] [--repeats 5] [--no-compile]
+                                 [--no-onednn]
 
 The config's FC-DenseNet (``--config``, channels-last as the training builds it) on ``--batch``
 random images of the training resolution (``sparse_data.height x width``), float32: the median
 seconds of ``--repeats`` forward and backward passes (the mean output's gradient) after two
 untimed ones, eager, then compiled (inductor; the first compiled call, which compiles, is
-timed apart), then eager again, since the machine drifts.
+timed apart), then eager again, since the machine drifts. ``--no-onednn`` turns oneDNN off
+(``torch.backends.mkldnn.enabled``) for the whole run: PyTorch's own convolutions and batch norm.
 """
 
 from __future__ import annotations
@@ -41,8 +43,10 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--no-compile", action="store_true")
+    parser.add_argument("--no-onednn", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    torch.backends.mkldnn.enabled = not args.no_onednn
     config = yaml.safe_load(args.config.read_text())
     torch.manual_seed(0)
     network = FCDenseNet(ModelOptions.from_config(config["model"]))
@@ -51,7 +55,7 @@ def main() -> None:
     images = torch.rand(size).contiguous(memory_format=torch.channels_last)
     for _ in range(2):
         pass_seconds(network, images)
-    row = {"threads": args.threads, "images": list(size)}
+    row = {"threads": args.threads, "onednn": not args.no_onednn, "images": list(size)}
     row["eager_s"] = median_seconds(network, images, args.repeats)
     if not args.no_compile:
         compiled = torch.compile(network)
