@@ -2,7 +2,7 @@
 
 Reconstructs the same undistorted video ``--repeats`` times in each of three modes, taking
 turns (so that a change of the machine's load falls on all): deterministic on one thread,
-deterministic on ``--threads`` (extraction and matching on all of them, mapping on one) and
+deterministic on ``--threads`` (extraction on all of them, matching and mapping on one) and
 not deterministic on ``--threads``. Prints one row per run: the mode, wall and CPU seconds (all
 threads), registered frames, points, and a fingerprint (SHA-1 of the point coordinates and the
 camera poses, as :func:`endodepth.training_data.sfm.read_model` reads them). Identical

@@ -1,4 +1,5 @@
-"""The ``--set KEY=VALUE`` option of the SfM benchmarks (``sfm_real.py``, ``sfm_synthetic.py``)."""
+"""The ``--set KEY=VALUE`` option of the SfM benchmarks (``sfm_real.py``, ``sfm_synthetic.py``,
+``sfm_determinism.py``)."""
 
 from __future__ import annotations
 
