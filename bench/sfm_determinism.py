@@ -55,9 +55,10 @@ def frames_of(folder: Path) -> tuple[Path, list[str], Path, np.ndarray]:
     )
 
 
-def run(folder: Path, frames: int, options: SfmOptions, threads: int) -> dict:
-    """One reconstruction of the first ``frames`` frames of ``folder``: time, size, fingerprint."""
-    images, names, mask, K = frames_of(folder)
+def run(video: tuple, frames: int, options: SfmOptions, threads: int) -> dict:
+    """One reconstruction of the first ``frames`` frames of ``video`` (:func:`frames_of`): time,
+    size, fingerprint."""
+    images, names, mask, K = video
     with tempfile.TemporaryDirectory(prefix="sfm-determinism-") as work:
         start, cpu_start = time.perf_counter(), time.process_time()
         quality = reconstruct(
@@ -92,6 +93,7 @@ def main() -> None:
     add_set_option(parser)
     args = parser.parse_args()
     overrides = sfm_overrides(args.set)
+    video = frames_of(args.folder)
     modes = {
         "deterministic, 1 thread": (True, 1),
         f"deterministic, {args.threads} threads": (True, args.threads),
@@ -101,7 +103,7 @@ def main() -> None:
     for repeat in range(args.repeats):
         for mode, (deterministic, threads) in modes.items():
             options = SfmOptions.from_config(overrides | {"deterministic": deterministic})
-            row = run(args.folder, args.frames, options, threads)
+            row = run(video, args.frames, options, threads)
             rows.append({"mode": mode, "run": repeat, **row})
             print(rows[-1], flush=True)
     table = pd.DataFrame(rows)
