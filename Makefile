@@ -20,7 +20,7 @@ run: setup
 lint: setup
 	$(BIN)/ruff check src tests workflow bench
 	$(BIN)/ruff format --check src tests workflow bench
-	$(BIN)/snakefmt --check Snakefile workflow
+	$(BIN)/snakefmt --check workflow
 	$(BIN)/snakemake --lint
 
 test: lint

@@ -46,14 +46,16 @@ def tiny_workdir(root: Path) -> Path:
 
 
 def snakemake_on_slurm(workdir: Path, *arguments: str) -> subprocess.CompletedProcess:
-    """``snakemake --profile profiles/slurm`` on ``workdir``.
+    """``snakemake --profile profiles/slurm`` on ``workdir``, with the workflow profile
+    ``profiles/default`` as from the repository root.
 
     Slurm's status is read with squeue (``envs/slurm-local.sh`` keeps finished jobs an hour),
     because sacct needs slurmdbd; the jobs' Slurm logs are kept for the checks.
     """
-    command = [sys.executable, "-m", "snakemake", "-s", str(REPOSITORY / "Snakefile")]
+    command = [sys.executable, "-m", "snakemake", "-s", str(REPOSITORY / "workflow/Snakefile")]
     command += ["--directory", str(workdir), "--configfile", str(workdir / "config/config.yaml")]
     command += ["--profile", str(REPOSITORY / "profiles/slurm"), "--jobs", "2"]
+    command += ["--workflow-profile", str(REPOSITORY / "profiles/default")]
     command += ["--slurm-status-command", "squeue", "--slurm-keep-successful-logs"]
     command += ["--slurm-init-seconds-before-status-checks", "5", *arguments]
     return subprocess.run(command, capture_output=True, text=True, cwd=workdir, timeout=2400)

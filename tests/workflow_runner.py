@@ -13,9 +13,11 @@ REPOSITORY = Path(__file__).resolve().parents[1]
 
 
 def snakemake_arguments(workdir: Path, *arguments: str) -> list[str]:
-    """The arguments after ``snakemake``: the repository's Snakefile on ``workdir`` with its
-    ``config/config.yaml``, two cores, then ``arguments``."""
-    command = ["-s", str(REPOSITORY / "Snakefile"), "--directory", str(workdir)]
+    """The arguments after ``snakemake``: the repository's Snakefile and workflow profile
+    (``profiles/default``, which Snakemake finds by itself only from the repository root) on
+    ``workdir`` with its ``config/config.yaml``, two cores, then ``arguments``."""
+    command = ["-s", str(REPOSITORY / "workflow/Snakefile"), "--directory", str(workdir)]
+    command += ["--workflow-profile", str(REPOSITORY / "profiles/default")]
     command += ["--configfile", str(workdir / "config/config.yaml")]
     return command + ["--cores", "2", *arguments]
 

@@ -13,7 +13,7 @@ from endodepth.folds import fold_videos
 from endodepth.learning.training_options import TrainingOptions
 from endodepth.sheets import SheetError, read_sheet
 
-SCHEMAS = Path(workflow.basedir) / "workflow/schemas"
+SCHEMAS = Path(workflow.basedir) / "schemas"
 VIDEO_FILES = ["video_file", "ct_surface", "landmarks", "truth"]
 CAMERA_FILES = ["calibration", "intrinsics", "fov_mask"]
 
