@@ -6,38 +6,27 @@ from pathlib import Path, PurePosixPath
 import jsonschema
 import yaml
 from snakemake.logging import logger
-from snakemake.persistence import ParamsChange
 from snakemake.utils import validate
 
+from endodepth.config_types import coerce_config_types
 from endodepth.folds import fold_videos
 from endodepth.learning.training_options import TrainingOptions
 from endodepth.sheets import SheetError, read_sheet
+from endodepth.snakemake_workarounds import list_only_changed_params
 
 SCHEMAS = Path(workflow.basedir) / "schemas"
 VIDEO_FILES = ["video_file", "ct_surface", "landmarks", "truth"]
 CAMERA_FILES = ["calibration", "intrinsics", "fov_mask"]
 
 
+# Snakemake hands values nested in --config over as strings: typed by the schema first.
+config.update(
+    coerce_config_types(
+        config, yaml.safe_load((SCHEMAS / "config.schema.yaml").read_text())
+    )
+)
 validate(config, schema="../schemas/config.schema.yaml")
-
-
-def list_only_changed_params():
-    """Make ``--list-changes params`` list only outputs whose params changed.
-
-    Snakemake 9.27 iterates the files of every ``ParamsChange`` it builds, also of an empty one
-    (no change), so the command listed every output (``snakemake.persistence.ParamsChange``:
-    ``__or__`` returns the empty right operand with its files, ``__iter__`` yields them). An
-    empty change now yields no file; a real change still yields its files.
-    """
-    iterate = ParamsChange.__iter__
-
-    def changed_files(change):
-        return iterate(change) if change else iter(())
-
-    if getattr(iterate, "__name__", "") != "changed_files":
-        ParamsChange.__iter__ = changed_files
-
-
+# Snakemake 9.27 lists every output in --list-changes params (while the bug is there).
 list_only_changed_params()
 
 
