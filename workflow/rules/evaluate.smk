@@ -100,7 +100,12 @@ rule evaluate:
     input:
         fold_evaluations,
     output:
-        summary="results/fold_{patient}{method}/eval.csv",
+        summary=report(
+            "results/fold_{patient}{method}/eval.csv",
+            caption="../report/fold_eval.rst",
+            category="fold_{patient}{method}",
+            subcategory="Evaluation",
+        ),
         per_frame="results/fold_{patient}{method}/eval_per_frame.parquet",
     log:
         "logs/evaluate/{patient}{method}.log",

@@ -10,8 +10,18 @@ rule train:
         validation=fold_validation_sparse,
     output:
         model="results/fold_{patient}{method}/model.pt",
-        curves_csv="results/fold_{patient}{method}/training_curves.csv",
-        curves_png="results/fold_{patient}{method}/training_curves.png",
+        curves_csv=report(
+            "results/fold_{patient}{method}/training_curves.csv",
+            caption="../report/fold_training_curves.rst",
+            category="fold_{patient}{method}",
+            subcategory="Training",
+        ),
+        curves_png=report(
+            "results/fold_{patient}{method}/training_curves.png",
+            caption="../report/fold_training_curves.rst",
+            category="fold_{patient}{method}",
+            subcategory="Training",
+        ),
     log:
         "logs/train/{patient}{method}.log",
     benchmark:
