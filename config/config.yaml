@@ -23,6 +23,32 @@ synthetic:
   board:
     inner_corners: [9, 6]
     square_mm: 2.0
+  anatomy: sinus
+  endoscope:
+    focal_px: [150.0, 172.0]
+    k1: [-0.34, -0.22]
+    fov_radius: [0.44, 0.48]
+  light:
+    emission_exponent: 1.5
+    specular: 0.6
+    shininess: 30.0
+    vignetting: 0.35
+    exposure_target: 0.55
+  tissue:
+    mucosa_rgb: [0.86, 0.52, 0.46]
+    vessels_per_cm2: 28.0
+  # Development subjects (role development in the video sheet; docs/protocol.md): dev1 and dev2
+  # look like the test patients, dev3 is deliberately unlike them: another frame size, a wider
+  # and more distorted lens whose view is cut by the frame, a colon-like anatomy, a narrower
+  # beam with stronger highlights, paler tissue with fewer vessels.
+  subjects:
+    dev3:
+      width: 400
+      height: 320
+      anatomy: colon
+      endoscope: {focal_px: [112.0, 128.0], k1: [-0.42, -0.34], fov_radius: [0.52, 0.56]}
+      light: {emission_exponent: 3.0, specular: 1.0, shininess: 60.0, vignetting: 0.5, exposure_target: 0.45}
+      tissue: {mucosa_rgb: [0.92, 0.64, 0.52], vessels_per_cm2: 12.0}
 
 calibration:
   detector: classic

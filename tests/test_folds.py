@@ -2,7 +2,7 @@
 
 import pandas as pd
 
-from endodepth.folds import fold_videos
+from endodepth.folds import development_patients, fold_videos
 
 SHEET = pd.DataFrame(
     {
@@ -36,3 +36,15 @@ def test_inference_only_videos_never_train_or_validate():
         assert fold == fold_videos(SHEET, patient, ["c1"])  # adding them changes no fold
     assert fold_videos(sheet, "p2", ["c1"]).test == ["p2a", "p2b", "p2c"]  # tested in its fold
     assert fold_videos(sheet, "p9", ["c1"]).training == ["p1a", "p2a", "p2b", "p3a"]
+
+
+def test_development_subjects_never_train_and_are_the_patients_defaults_are_chosen_on():
+    sheet = SHEET.assign(role=["train"] * 6)
+    sheet.loc[len(sheet)] = {"video": "d1a", "patient": "d1", "role": "development"}
+    for patient in ["p1", "p2", "p3"]:
+        assert fold_videos(sheet, patient, ["c1"]) == fold_videos(SHEET, patient, ["c1"])
+    development = fold_videos(sheet, "d1", ["c1"])
+    assert development.test == ["d1a"] and development.validation == ["c1a", "c1b"]
+    assert development.training == ["p1a", "p2a", "p2b", "p3a"]
+    assert development_patients(sheet, ["c1"]) == ["c1", "d1"]
+    assert development_patients(SHEET, ["c1"]) == ["c1"]

@@ -24,7 +24,13 @@ from endodepth.inference import InferenceOptions
 from endodepth.learning.model import ModelOptions
 from endodepth.learning.training import TrainingOptions
 from endodepth.synthetic.checkerboard import Board
-from endodepth.synthetic.dataset import SyntheticOptions
+from endodepth.synthetic.dataset import (
+    EndoscopeOptions,
+    LightOptions,
+    SyntheticOptions,
+    TissueOptions,
+    subject_section,
+)
 from endodepth.training_data.calibration import CalibrationOptions
 from endodepth.training_data.point_filter import PointFilterOptions
 from endodepth.training_data.sfm import SfmOptions
@@ -39,6 +45,9 @@ OPTIONS = {
     for cls in [
         SyntheticOptions,
         Board,
+        EndoscopeOptions,
+        LightOptions,
+        TissueOptions,
         CalibrationOptions,
         UndistortionOptions,
         SfmOptions,
@@ -56,8 +65,10 @@ OPTIONS = {
     ]
 }
 # Keys with a default that belong to no stage's options: how the study's Table I scales the
-# predictions, passed as is to the study rule.
-PLAIN_KEYS = {"study.scaling"}
+# predictions, passed as is to the study rule; the per-subject looks of the synthetic subjects,
+# laid over the section for each subject before its options are built
+# (``endodepth.synthetic.dataset.subject_section``).
+PLAIN_KEYS = {"study.scaling", "synthetic.subjects"}
 # Where the default configuration (2-core CPU) deliberately departs from the defaults (the
 # paper's values): a smaller network and a shorter training with Adam, and SIFT without doubling the
 # richly textured embedded frames; see the comments in config.yaml.
@@ -115,7 +126,11 @@ def flat(values: dict, path: str = "") -> dict:
 
 @pytest.mark.parametrize("section", sorted(OPTIONS))
 def test_schema_keys_and_defaults_are_the_dataclass_fields_and_defaults(section):
-    properties = dict(schema_sections(SCHEMA))[section]
+    properties = {
+        key: p
+        for key, p in dict(schema_sections(SCHEMA))[section].items()
+        if f"{section}.{key}" not in PLAIN_KEYS
+    }
     cls = OPTIONS[section]
     assert set(properties) == {field.name for field in dataclasses.fields(cls)}, section
     for key, p in properties.items():
@@ -151,7 +166,7 @@ def test_configs_validate_and_state_the_defaults_but_for_the_listed_overrides(na
         values = config
         for part in section.split("."):
             values = values[part]
-        cls.from_config(values)
+        cls.from_config({k: v for k, v in values.items() if f"{section}.{k}" not in PLAIN_KEYS})
 
 
 def test_an_unknown_key_is_named_with_its_section():
@@ -167,3 +182,16 @@ def test_from_config_gives_tuples_and_nested_options():
     assert options.frames == 50 and options.width == 320
     assert CalibrationOptions.from_config({"min_views": 5}).detector == "classic"
     assert TrainingOptions.from_config({"frame_interval": [2, 6]}).frame_interval == (2, 6)
+
+
+def test_a_subject_look_replaces_the_section_key_by_key():
+    section = yaml.safe_load((ROOT / "config" / "config.yaml").read_text())["synthetic"]
+    dev3 = SyntheticOptions.from_config(subject_section(section, "dev3"))
+    assert (dev3.width, dev3.anatomy, dev3.endoscope.k1) == (400, "colon", (-0.42, -0.34))
+    assert dev3.frames == section["frames"] and dev3.board == Board()
+    partial = {"subjects": {"s": {"light": {"specular": 0.2}}}} | {"light": {"shininess": 9.0}}
+    light = SyntheticOptions.from_config(subject_section(partial, "s")).light
+    assert (light.specular, light.shininess) == (0.2, 9.0)
+    assert SyntheticOptions.from_config(subject_section(section, "patient1")) == (
+        SyntheticOptions.from_config(subject_section(section, "any other name"))
+    )

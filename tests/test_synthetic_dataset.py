@@ -2,6 +2,7 @@
 stays inside the cavity and views that overlap, texture that SIFT can use."""
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -9,6 +10,8 @@ import open3d as o3d
 import pandas as pd
 import pytest
 import trimesh
+import yaml
+from scipy.signal import find_peaks
 
 from endodepth.camera import fov_mask, pixel_rays, project_points
 from endodepth.geometry import invert, rotation_angle_deg, transform
@@ -18,6 +21,7 @@ from endodepth.synthetic.dataset import (
     OUTPUTS,
     SyntheticOptions,
     subject_generators,
+    subject_section,
     synthesize_subject,
 )
 from endodepth.synthetic.endoscope import make_endoscope
@@ -142,27 +146,35 @@ def test_landmarks_lie_no_deeper_than_the_depth_limit(small_subject):
     assert deepest_ratio(100.0) > 1.2
 
 
-def test_trajectory_stays_inside_the_cavity_away_from_the_wall():
-    config = SyntheticOptions()
-    for subject in SUBJECTS:
-        rng = subject_generators(config.seed, subject)
-        anatomy = make_anatomy(rng["anatomy"])
-        poses = make_trajectory(rng["trajectory"], anatomy, config.frames, config.mean_step_mm)
-        centres = invert(poses)[:, :3, 3]
-        scene = make_scene(anatomy.vertices, anatomy.triangles)
-        clearance = scene.compute_distance(o3d.core.Tensor(centres.astype(np.float32))).numpy()
-        assert clearance.min() > 1.5, subject
-        occupancy = scene.compute_occupancy(o3d.core.Tensor(centres.astype(np.float32))).numpy()
-        assert occupancy.all(), subject
-        step = np.linalg.norm(np.diff(centres, axis=0), axis=1)
-        assert step.max() < 1.0 and step.max() > 2.0 * step.min()  # mm per frame, varying
-        angles = np.array(
-            [
-                rotation_angle_deg(b[:3, :3] @ a[:3, :3].T)
-                for a, b in zip(poses[:-1], poses[1:], strict=True)
-            ]
-        )
-        assert angles.max() < 5.0 and angles.sum() > 20.0
+CONFIG = yaml.safe_load((Path(__file__).parents[1] / "config/config.yaml").read_text())
+
+
+def subject_options(subject: str) -> SyntheticOptions:
+    """The default config's options of ``subject`` (its look laid over the section)."""
+    return SyntheticOptions.from_config(subject_section(CONFIG["synthetic"], subject))
+
+
+@pytest.mark.parametrize("subject", [*SUBJECTS, "dev1", "dev2", "dev3"])
+def test_trajectory_stays_inside_the_cavity_away_from_the_wall(subject):
+    config = subject_options(subject)
+    rng = subject_generators(config.seed, subject)
+    anatomy = make_anatomy(rng["anatomy"], kind=config.anatomy)
+    poses = make_trajectory(rng["trajectory"], anatomy, config.frames, config.mean_step_mm)
+    centres = invert(poses)[:, :3, 3]
+    scene = make_scene(anatomy.vertices, anatomy.triangles)
+    clearance = scene.compute_distance(o3d.core.Tensor(centres.astype(np.float32))).numpy()
+    assert clearance.min() > 1.5
+    occupancy = scene.compute_occupancy(o3d.core.Tensor(centres.astype(np.float32))).numpy()
+    assert occupancy.all()
+    step = np.linalg.norm(np.diff(centres, axis=0), axis=1)
+    assert step.max() < 1.0 and step.max() > 2.0 * step.min()  # mm per frame, varying
+    angles = np.array(
+        [
+            rotation_angle_deg(b[:3, :3] @ a[:3, :3].T)
+            for a, b in zip(poses[:-1], poses[1:], strict=True)
+        ]
+    )
+    assert angles.max() < 5.0 and angles.sum() > 20.0
 
 
 @pytest.fixture(scope="module")
@@ -235,3 +247,41 @@ def test_round_trip_comes_back_past_the_same_tissue_from_other_poses():
     view_in, view_back = poses[way_in, 2, :3], poses[way_back, 2, :3]  # optical axes
     angles = np.degrees(np.arccos(np.clip(np.sum(view_in * view_back, axis=1), -1.0, 1.0)))
     assert np.median(angles) > 2.0  # other poses, not the same frames replayed
+
+
+def test_the_unlike_development_subject_differs_from_the_test_patients_in_camera_and_anatomy():
+    """dev3's look (config/config.yaml): another frame size, a wider lens with stronger
+    distortion whose view circle the frame cuts, a wider tube with regular folds."""
+    looks = {}
+    for subject in ["patient1", "patient4", "dev3"]:
+        options = subject_options(subject)
+        rng = subject_generators(options.seed, subject)
+        anatomy = make_anatomy(rng["anatomy"], kind=options.anatomy)
+        scope = options.endoscope
+        camera = make_endoscope(
+            rng["endoscope"],
+            options.width,
+            options.height,
+            scope.focal_px,
+            scope.k1,
+            scope.fov_radius,
+        )
+        looks[subject] = (camera, anatomy)
+    dev_camera, dev_anatomy = looks["dev3"]
+    assert (dev_camera.width, dev_camera.height) == (400, 320)
+    mask = fov_mask(dev_camera)  # the view circle is cut by all four sides of the frame
+    assert mask[:, 0].mean() > 0.5 and mask[0].mean() > 0.5 and not mask[0, 0]
+    for patient in ["patient1", "patient4"]:
+        camera, anatomy = looks[patient]
+        assert not fov_mask(camera)[:, 0].any() and fov_mask(camera).mean() < mask.mean() - 0.1
+        view = lambda c: np.degrees(2 * np.arctan(c.width / 2 / c.fx))  # noqa: E731
+        assert view(dev_camera) > view(camera) + 10.0
+        assert dev_camera.distortion[0] < camera.distortion[0]
+        assert np.median(dev_anatomy.min_radius) > 1.4 * np.median(anatomy.min_radius)
+    # regular folds: the narrowest radius along the passage dips every 6-10 mm
+    s = dev_anatomy.s
+    inner = (s > 15) & (s < dev_anatomy.length - 15)
+    spacing_mm = s[1] - s[0]
+    dips, _ = find_peaks(-dev_anatomy.min_radius[inner], prominence=0.5, distance=4 / spacing_mm)
+    spacing = np.diff(s[inner][dips])
+    assert len(spacing) > 8 and 5.0 < np.median(spacing) < 11.0

@@ -13,6 +13,7 @@ from endodepth.folds import fold_videos
 from endodepth.learning.training_options import TrainingOptions
 from endodepth.sheets import SheetError, read_sheet
 from endodepth.snakemake_workarounds import list_only_changed_params
+from endodepth.synthetic.dataset import subject_section
 
 SCHEMAS = Path(workflow.basedir) / "schemas"
 VIDEO_FILES = ["video_file", "ct_surface", "landmarks", "truth"]
@@ -211,6 +212,11 @@ wildcard_constraints:
     camera="|".join(cameras.index),
     patient="|".join(videos["patient"].unique()),
     subject="[A-Za-z0-9_-]+",
+
+
+def synthetic_section(wildcards):
+    """Config ``synthetic`` as it applies to the subject (its ``subjects`` entry laid over)."""
+    return subject_section(config["synthetic"], wildcards.subject)
 
 
 def video_row(wildcards):

@@ -20,6 +20,6 @@ rule synthesize:
         mem_mb=2500,
         runtime=10,
     params:
-        synthetic=config["synthetic"],
+        synthetic=synthetic_section,
     script:
         "../scripts/synthesize.py"

@@ -107,6 +107,119 @@ properties:
             exclusiveMinimum: 0
             default: 2.0
             description: Side of one square in millimetres.
+      anatomy:
+        type: string
+        enum: [sinus, colon]
+        default: sinus
+        description: Kind of cavity; sinus (a narrow, elliptic passage with folds and bumps, the test patients' kind) or colon (a wider rounded-triangular tube with regular haustral folds).
+      endoscope:
+        type: object
+        additionalProperties: false
+        description: Ranges each subject's endoscope is drawn from.
+        properties:
+          focal_px:
+            type: array
+            items: {type: number, exclusiveMinimum: 0}
+            minItems: 2
+            maxItems: 2
+            default: [150.0, 172.0]
+            description: Focal length range (pixels at a frame width of 320, scaled with the width); the default gives about 100-110 degrees of view.
+          k1:
+            type: array
+            items: {type: number, maximum: 0}
+            minItems: 2
+            maxItems: 2
+            default: [-0.34, -0.22]
+            description: Range of the radial distortion coefficient k1 (barrel; k2 follows so that the distortion stays monotonic).
+          fov_radius:
+            type: array
+            items: {type: number, exclusiveMinimum: 0}
+            minItems: 2
+            maxItems: 2
+            default: [0.44, 0.48]
+            description: Range of the field-of-view circle's radius as a fraction of the frame width; above half the height the circle is cut by the frame's top and bottom.
+      light:
+        type: object
+        additionalProperties: false
+        description: The light at the endoscope's tip and the sensor's exposure.
+        properties:
+          emission_exponent:
+            type: number
+            minimum: 0
+            default: 1.5
+            description: Exponent m of the light's cos^m beam profile around the optical axis (larger is a narrower beam).
+          specular:
+            type: number
+            minimum: 0
+            default: 0.6
+            description: Strength of the wet-tissue highlight.
+          shininess:
+            type: number
+            exclusiveMinimum: 0
+            default: 30.0
+            description: Blinn-Phong exponent of the highlight.
+          vignetting:
+            type: number
+            minimum: 0
+            maximum: 1
+            default: 0.35
+            description: Relative loss of the signal at the edge of the field of view.
+          exposure_target:
+            type: number
+            exclusiveMinimum: 0
+            maximum: 1
+            default: 0.55
+            description: Auto exposure puts the 90th percentile of the view's luminance at this level.
+      tissue:
+        type: object
+        additionalProperties: false
+        description: The mucosa's texture.
+        properties:
+          mucosa_rgb:
+            type: array
+            items: {type: number, minimum: 0, maximum: 1}
+            minItems: 3
+            maxItems: 3
+            default: [0.86, 0.52, 0.46]
+            description: Linear RGB albedo of the mucosa.
+          vessels_per_cm2:
+            type: number
+            minimum: 0
+            default: 28.0
+            description: Vessels started per square centimetre of tissue (their branches come on top).
+      subjects:
+        type: object
+        default: {}
+        description: Per-subject looks, by subject name; each entry replaces these keys of this section for that subject (nested sections key by key), e.g. a development subject with another camera and anatomy.
+        additionalProperties:
+          type: object
+          additionalProperties: false
+          properties:
+            width: {type: integer, minimum: 64}
+            height: {type: integer, minimum: 64}
+            anatomy: {type: string, enum: [sinus, colon]}
+            endoscope:
+              type: object
+              additionalProperties: false
+              properties:
+                focal_px: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2}
+                k1: {type: array, items: {type: number, maximum: 0}, minItems: 2, maxItems: 2}
+                fov_radius: {type: array, items: {type: number, exclusiveMinimum: 0}, minItems: 2, maxItems: 2}
+            light:
+              type: object
+              additionalProperties: false
+              properties:
+                emission_exponent: {type: number, minimum: 0}
+                specular: {type: number, minimum: 0}
+                shininess: {type: number, exclusiveMinimum: 0}
+                vignetting: {type: number, minimum: 0, maximum: 1}
+                exposure_target: {type: number, exclusiveMinimum: 0, maximum: 1}
+            tissue:
+              type: object
+              additionalProperties: false
+              properties:
+                mucosa_rgb: {type: array, items: {type: number, minimum: 0, maximum: 1}, minItems: 3, maxItems: 3}
+                vessels_per_cm2: {type: number, minimum: 0}
   calibration:
     type: object
     additionalProperties: false

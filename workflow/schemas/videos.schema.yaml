@@ -38,9 +38,9 @@ properties:
     description: Every stride-th frame of the segment from start is taken.
   role:
     type: string
-    enum: [train, inference]
+    enum: [train, development, inference]
     default: train
-    description: train, in a fold's training or validation set unless it is its test patient's; inference, never trained or validated on (only the test set of its patient's fold, or no fold).
+    description: train, in a fold's training or validation set unless it is its test patient's; development, a development subject (docs/protocol.md), never trained or validated on by a fold, tested only in its own development fold and by the tuning benches; inference, never trained or validated on (only the test set of its patient's fold, or no fold).
   ct_surface:
     type: string
     description: Optional CT surface model of the patient (mesh, millimetres).

@@ -1,8 +1,12 @@
-"""Sinus/nasal-like cavity anatomy: a closed, bent tube mesh in millimetres (the patient's CT surface).
+"""Cavity anatomy: a closed, bent tube mesh in millimetres (the patient's CT surface), sinus- or
+colon-like.
 
 The cavity is swept along a smooth centreline ``c(s)`` (``s`` = arc length, mm) with a
-rotation-minimising frame ``(normal, binormal)``; the wall lies at radius ``r(s, theta)`` that
-narrows and widens, is elliptic, and carries folds (ridges across the passage) and bumps.
+rotation-minimising frame ``(normal, binormal)``; the wall lies at radius ``r(s, theta)``.
+Sinus-like (``sinus``, the test patients' kind): a narrow passage that narrows and widens, is
+elliptic, and carries folds (ridges across the passage) and bumps. Colon-like (``colon``): a
+wider tube with a rounded-triangular cross-section (the three taeniae) and regular haustral
+folds, crescents between the taeniae every 6-10 mm, with few small bumps.
 Both ends taper and are closed by caps, so the mesh is watertight. Triangle normals point into
 the cavity (towards the endoscope). Every vertex keeps its surface coordinates ``(s, theta)``,
 which index the tissue texture.
@@ -14,7 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Anatomy", "make_anatomy", "smooth_signal", "write_ply"]
+__all__ = ["ANATOMIES", "Anatomy", "make_anatomy", "smooth_signal", "write_ply"]
+
+ANATOMIES = ("sinus", "colon")
+"""Kinds of cavity :func:`make_anatomy` makes."""
 
 
 @dataclass(frozen=True)
@@ -112,6 +119,39 @@ def _wall_radius(
     return radius * (0.35 + 0.65 * np.sin(0.5 * np.pi * taper) ** 0.5)[:, None]
 
 
+def _colon_radius(
+    rng: np.random.Generator, s: np.ndarray, theta: np.ndarray, length: float
+) -> np.ndarray:
+    """Colon-like wall radius ``(S, A)`` mm: a 9-12 mm tube, rounded-triangular (three taeniae
+    at ``theta0 + k 2 pi / 3``), with haustral folds between the taeniae every 6-10 mm."""
+    ss, tt = np.meshgrid(s, theta, indexing="ij")
+    base = rng.uniform(9.0, 12.0) * (1.0 + 0.12 * smooth_signal(rng, s, (40.0, 90.0)))
+    taeniae = rng.uniform(0.0, 2.0 * np.pi / 3.0)
+    triangle = rng.uniform(0.06, 0.12)
+    radius = base[:, None] * (1.0 - triangle * np.cos(3.0 * (tt - taeniae)))
+    centre = rng.uniform(6.0, 10.0)
+    while centre < length - 6.0:
+        width = rng.uniform(0.9, 1.6)
+        depth = rng.uniform(0.18, 0.32)
+        between = np.sin(1.5 * (tt - taeniae)) ** 2  # 0 at the taeniae, 1 between them
+        radius *= 1.0 - depth * between * np.exp(-0.5 * ((ss - centre) / width) ** 2)
+        centre += rng.uniform(6.0, 10.0)
+    mean_radius = base.mean()
+    for _ in range(rng.integers(15, 30)):
+        centre_s, centre_t = rng.uniform(0.0, length), rng.uniform(0.0, 2.0 * np.pi)
+        size = rng.uniform(0.6, 1.5)
+        arc = mean_radius * (np.angle(np.exp(1j * (tt - centre_t))))
+        radius += (
+            rng.uniform(-0.3, 0.3)
+            * size
+            * np.exp(-0.5 * (((ss - centre_s) ** 2 + arc**2) / size**2))
+        )
+    radius += 0.04 * rng.standard_normal(radius.shape)
+    radius = np.maximum(radius, 4.0)
+    taper = np.clip(np.minimum(s, length - s) / 10.0, 0.0, 1.0)
+    return radius * (0.35 + 0.65 * np.sin(0.5 * np.pi * taper) ** 0.5)[:, None]
+
+
 def _tube_mesh(rings: int, around: int) -> np.ndarray:
     """Triangles ``(T, 3)`` of a ``rings x around`` vertex grid, wrapped around, plus two cap
     fans to vertices ``rings * around`` (start) and ``rings * around + 1`` (end)."""
@@ -137,14 +177,19 @@ def make_anatomy(
     length_range: tuple[float, float] = (115.0, 140.0),
     ring_spacing_mm: float = 0.28,
     around: int = 112,
+    kind: str = "sinus",
 ) -> Anatomy:
-    """Random sinus/nasal-like cavity (about ``2 * rings * around`` triangles, 100k+ by default)."""
+    """Random cavity of ``kind`` (:data:`ANATOMIES`; about ``2 * rings * around`` triangles,
+    100k+ by default)."""
+    if kind not in ANATOMIES:
+        raise ValueError(f"anatomy {kind!r}: use one of {list(ANATOMIES)}")
     length = float(rng.uniform(*length_range))
     rings = int(round(length / ring_spacing_mm)) + 1
     s = np.linspace(0.0, length, rings)
     theta = np.arange(around) * (2.0 * np.pi / around)
     centreline, tangent, normal, binormal = _centreline(rng, s, rng.uniform(0.35, 0.6))
-    radius = _wall_radius(rng, s, theta, length)
+    wall = _wall_radius if kind == "sinus" else _colon_radius
+    radius = wall(rng, s, theta, length)
     direction = (
         np.cos(theta)[None, :, None] * normal[:, None, :]
         + np.sin(theta)[None, :, None] * binormal[:, None, :]

@@ -33,7 +33,16 @@ from endodepth.synthetic.trajectory import make_trajectory
 from endodepth.synthetic.truth import write_depth, write_poses
 from endodepth.video import write_image, write_video
 
-__all__ = ["OUTPUTS", "SyntheticOptions", "subject_generators", "synthesize_subject"]
+__all__ = [
+    "OUTPUTS",
+    "EndoscopeOptions",
+    "LightOptions",
+    "SyntheticOptions",
+    "TissueOptions",
+    "subject_generators",
+    "subject_section",
+    "synthesize_subject",
+]
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +58,43 @@ _PARTS = (
     "landmarks",
     "relief",
 )
+
+
+@dataclass(frozen=True)
+class EndoscopeOptions(StageOptions):
+    """Ranges the subject's endoscope is drawn from (config ``synthetic.endoscope``;
+    :func:`endodepth.synthetic.endoscope.make_endoscope`)."""
+
+    section: ClassVar[str] = "synthetic.endoscope"
+
+    focal_px: tuple[float, float] = (150.0, 172.0)
+    k1: tuple[float, float] = (-0.34, -0.22)
+    fov_radius: tuple[float, float] = (0.44, 0.48)
+
+
+@dataclass(frozen=True)
+class LightOptions(StageOptions):
+    """The light at the tip and the sensor's exposure (config ``synthetic.light``;
+    :class:`endodepth.synthetic.render.Light`, :class:`endodepth.synthetic.sensor.Sensor`)."""
+
+    section: ClassVar[str] = "synthetic.light"
+
+    emission_exponent: float = 1.5
+    specular: float = 0.6
+    shininess: float = 30.0
+    vignetting: float = 0.35
+    exposure_target: float = 0.55
+
+
+@dataclass(frozen=True)
+class TissueOptions(StageOptions):
+    """The mucosa's colour and vessel density (config ``synthetic.tissue``;
+    :func:`endodepth.synthetic.texture.make_texture`)."""
+
+    section: ClassVar[str] = "synthetic.tissue"
+
+    mucosa_rgb: tuple[float, float, float] = (0.86, 0.52, 0.46)
+    vessels_per_cm2: float = 28.0
 
 
 @dataclass(frozen=True)
@@ -70,6 +116,20 @@ class SyntheticOptions(StageOptions):
     landmark_surface_noise_mm: float = 0.5
     landmark_max_depth_ratio: float = 2.5
     board: Board = Board()
+    anatomy: str = "sinus"
+    endoscope: EndoscopeOptions = EndoscopeOptions()
+    light: LightOptions = LightOptions()
+    tissue: TissueOptions = TissueOptions()
+
+
+def subject_section(section: dict, subject: str) -> dict:
+    """Config section ``synthetic`` as it applies to ``subject``: the subject's entry of
+    ``section["subjects"]`` (if any) laid over the rest, nested sections key by key, without
+    ``subjects`` (so ``SyntheticOptions.from_config`` takes it)."""
+    merged = {key: value for key, value in section.items() if key != "subjects"}
+    for key, value in section.get("subjects", {}).get(subject, {}).items():
+        merged[key] = merged.get(key, {}) | value if isinstance(value, dict) else value
+    return merged
 
 
 def subject_generators(seed: int, subject: str) -> dict[str, np.random.Generator]:
@@ -112,24 +172,45 @@ def synthesize_subject(
         seconds[part] = now - clock
         clock = now
 
-    anatomy = make_anatomy(rng["anatomy"])
+    anatomy = make_anatomy(rng["anatomy"], kind=options.anatomy)
     with atomic_path(folder / "ct_surface.ply") as path:
         write_ply(str(path), anatomy.vertices, anatomy.triangles)
     log.info(
         "%s: cavity %.0f mm long, %d triangles", subject, anatomy.length, len(anatomy.triangles)
     )
     lap("anatomy")
-    texture = make_texture(rng["texture"], anatomy.length)
+    tissue = options.tissue
+    texture = make_texture(
+        rng["texture"],
+        anatomy.length,
+        vessels_per_cm2=tissue.vessels_per_cm2,
+        mucosa_rgb=tissue.mucosa_rgb,
+    )
     lap("texture")
-    camera = make_endoscope(rng["endoscope"], options.width, options.height)
+    scope = options.endoscope
+    camera = make_endoscope(
+        rng["endoscope"],
+        options.width,
+        options.height,
+        focal_range=scope.focal_px,
+        k1_range=scope.k1,
+        fov_radius_range=scope.fov_radius,
+    )
     cam_from_world = make_trajectory(
         rng["trajectory"], anatomy, options.frames, mean_step_mm=options.mean_step_mm
     )
     slopes = make_slopes(rng["relief"], anatomy.length)
-    renderer = Renderer(anatomy, texture, camera, Light(), slopes)
+    light = options.light
+    renderer = Renderer(
+        anatomy,
+        texture,
+        camera,
+        Light(light.emission_exponent, light.specular, light.shininess),
+        slopes,
+    )
     lap("setup")
 
-    sensor = Sensor(camera)
+    sensor = Sensor(camera, vignetting=light.vignetting, target=light.exposure_target)
     frames, depth = [], []
     progress = _Progress(f"{subject}: rendered video frames", options.frames)
     for index, pose in enumerate(cam_from_world):
@@ -186,7 +267,7 @@ def synthesize_subject(
 
     sheet = contact_sheet(
         f"{subject}: fx {camera.fx:.1f} px, k1 {camera.distortion[0]:.3f}, "
-        f"{anatomy.length:.0f} mm cavity, {options.frames} frames",
+        f"{anatomy.length:.0f} mm {options.anatomy} cavity, {options.frames} frames",
         camera,
         frames,
         depth,

@@ -127,6 +127,7 @@ def make_texture(
     texel_mm: float = 0.04,
     vessels_per_cm2: float = 28.0,
     levels: int = 6,
+    mucosa_rgb: tuple[float, float, float] = tuple(MUCOSA_RGB.tolist()),
 ) -> Texture:
     """Random tissue texture for a cavity of centreline length ``length_mm``.
 
@@ -147,7 +148,7 @@ def make_texture(
     vessels = _vessel_mask(rng, rows, columns, int(vessels_per_cm2 * area_cm2)) * visibility
     brightness = 1.0 + 0.12 * coarse + 0.07 * medium + 0.05 * fine * visibility
     hue = 0.04 * coarse[..., None] * np.array([1.0, -1.0, -0.5], dtype=np.float32)
-    albedo = (MUCOSA_RGB + hue) * brightness[..., None]
+    albedo = (np.asarray(mucosa_rgb, dtype=np.float32) + hue) * brightness[..., None]
     albedo *= 1.0 - vessels[..., None] * (1.0 - VESSEL_RGB)
     albedo = np.clip(albedo, 0.0, 1.0).astype(np.float32)
     pyramid = [albedo]
