@@ -19,7 +19,9 @@ enter through one other format, the intrinsics file (:data:`INTRINSICS_SCHEMA`,
 from __future__ import annotations
 
 import json
+import math
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -205,15 +207,34 @@ def read_description(path: str | os.PathLike, schema: dict, remedy: str) -> dict
 
 
 def check_description(description: object, schema: dict, path: str | os.PathLike, remedy: str):
-    """``description`` (read from ``path``) if it satisfies ``schema``, else ``ValueError``
-    naming the file, the offending key and ``remedy``."""
+    """``description`` (read from ``path``) if it satisfies ``schema`` and holds no NaN or
+    infinite number, else ``ValueError`` naming the file, the offending key and ``remedy``."""
     try:
         jsonschema.validate(description, schema)
     except jsonschema.ValidationError as error:
         where = "/".join(str(key) for key in error.absolute_path) or "top level"
         message = f"{path} is not a valid {schema['title']}: {where}: {error.message}; {remedy}"
         raise ValueError(message) from None
+    for where, value in _numbers(description):
+        if not math.isfinite(value):
+            raise ValueError(
+                f"{path} is not a valid {schema['title']}: {where}: {value} is not a finite "
+                f"number; {remedy}"
+            )
     return description
+
+
+def _numbers(value: object, where: str = "") -> Iterator[tuple[str, float]]:
+    """``(key path, number)`` of every float in a JSON-like ``value`` (JSON's ``NaN`` and
+    ``Infinity``, YAML's ``.nan`` and ``.inf`` pass a schema's ``number``)."""
+    if isinstance(value, float):
+        yield where or "top level", value
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            yield from _numbers(item, f"{where}/{key}" if where else str(key))
+    elif isinstance(value, list):
+        for index, item in enumerate(value):
+            yield from _numbers(item, f"{where}/{index}" if where else str(index))
 
 
 def write_description(path: str | os.PathLike, description: dict) -> None:

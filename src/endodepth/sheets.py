@@ -51,6 +51,31 @@ def _problem(error: jsonschema.ValidationError, schema: dict) -> tuple[str, str]
     return column, f"{error.message}" + (f" ({description})" if description else "")
 
 
+def _check_cell_counts(path: Path, id_column: str) -> None:
+    """:class:`SheetError` naming the first data row of the sheet at ``path`` with more cells
+    than its header (comments and lines of spaces skipped, rows counted, as pandas does)."""
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as error:
+        raise SheetError(
+            f"sheet {path} is not UTF-8 text ({error.reason} at byte {error.start}); "
+            "save it as a UTF-8 tab-separated file"
+        ) from None
+    lines = [line.split("#", 1)[0] for line in text.splitlines()]
+    lines = [line.split("\t") for line in lines if line.strip(" ")]
+    if not lines:
+        return
+    header = lines[0]
+    for number, cells in enumerate(lines[1:], start=1):
+        if len(cells) > len(header):
+            name = cells[header.index(id_column)] if id_column in header else "?"
+            raise SheetError(
+                f"sheet {path}, row {number} ({id_column} {name}): {len(cells)} cells but the "
+                f"header has {len(header)} columns; remove the extra cells (a stray tab?) or "
+                "name their column in the header"
+            )
+
+
 def read_sheet(path: str | os.PathLike, schema: dict, config_key: str) -> pd.DataFrame:
     """The sheet at ``path`` (config key ``config_key``), checked against ``schema``; one row per
     line, indexed by the first required column (the id), absent cells filled with the schema's
@@ -58,9 +83,13 @@ def read_sheet(path: str | os.PathLike, schema: dict, config_key: str) -> pd.Dat
     path = Path(path)
     if not path.is_file():
         raise SheetError(f"sheet {path} (config key `{config_key}`) does not exist")
-    table = pd.read_csv(path, sep="\t", dtype=str, comment="#", keep_default_na=False)
-    properties = schema["properties"]
     id_column = schema["required"][0]
+    _check_cell_counts(path, id_column)
+    try:
+        table = pd.read_csv(path, sep="\t", dtype=str, comment="#", keep_default_na=False)
+    except pd.errors.ParserError as error:
+        raise SheetError(f"sheet {path} cannot be read as a TSV table: {error}") from None
+    properties = schema["properties"]
     unknown = [c for c in table.columns if c not in properties]
     missing = [c for c in schema["required"] if c not in table.columns]
     if unknown or missing:

@@ -5,11 +5,18 @@ A *source* is either a video file or a folder of numbered frames (``.png``, ``.j
 ``.jpeg``). A frame's **source index** is its position in a video (from 0), or the number in its
 file name in a folder (the last run of digits: ``00004584.jpg`` -> 4584, ``frame_12.png`` -> 12);
 a folder's frames are taken in the order of these numbers, and images without a number in their
-name (e.g. a mask lying beside the frames) are not frames. A *segment* ``start, end, stride``
+name (e.g. a mask lying beside the frames) are not frames, nor are hidden files (names starting
+with ``.``, e.g. the ``._00004584.jpg`` metadata files macOS writes on other file systems: they are
+skipped with a log line). A *segment* ``start, end, stride``
 takes the frames with ``start <= index < end`` (``start`` inclusive, ``end`` exclusive;
 ``end = None``: to the last frame), then every ``stride``-th of them from the first. A segment
 that holds no frame or whose ``end`` reaches past the last frame (``end > last + 1``) is an
 error, as are a folder without frames and frames of different sizes.
+
+A frame file that does not decode, or decodes only in part, is an error naming it
+(:func:`read_image_file`): OpenCV returns ``None`` for a damaged PNG, but decodes a truncated JPEG
+to its end with grey and only prints a warning, so a JPEG must end its last scan with the end of
+image marker.
 
 Frames are ``(H, W, 3)`` uint8 in **RGB** order (OpenCV itself uses BGR; the conversion
 happens here only).
@@ -17,6 +24,7 @@ happens here only).
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 from collections.abc import Iterable, Iterator
@@ -30,12 +38,49 @@ __all__ = [
     "frame_files",
     "iter_frames",
     "read_frames",
+    "read_image_file",
     "write_image",
     "write_video",
 ]
 
+log = logging.getLogger(__name__)
+
 FRAME_SUFFIXES = (".png", ".jpg", ".jpeg")
 _NUMBER = re.compile(r"(\d+)(?!.*\d)")
+_JPEG_START, _JPEG_SCAN, _JPEG_END = b"\xff\xd8", b"\xff\xda", b"\xff\xd9"
+
+
+def _is_truncated_jpeg(data: bytes) -> bool:
+    """Whether JPEG ``data`` lacks the end-of-image marker after its last start of scan.
+
+    Neither marker can occur inside entropy-coded data (a 0xFF byte there is followed by 0 or a
+    restart marker), so a file cut anywhere in or before its last scan has no end marker after
+    that scan; bytes after the end marker (e.g. a maker's trailer) do no harm."""
+    return data.startswith(_JPEG_START) and data.rfind(_JPEG_END) < data.rfind(_JPEG_SCAN)
+
+
+def read_image_file(
+    path: str | os.PathLike, flags: int = cv2.IMREAD_COLOR, what: str = "image"
+) -> np.ndarray:
+    """The image ``path`` as OpenCV decodes it with ``flags`` (BGR, or gray with
+    ``cv2.IMREAD_GRAYSCALE``); ``ValueError`` naming the ``what`` (e.g. ``"frame"``) and the file
+    when it cannot be read, does not decode or is a truncated JPEG (module docstring)."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as error:
+        raise ValueError(f"{what} {path} cannot be read: {error.strerror}") from None
+    if _is_truncated_jpeg(data):
+        raise ValueError(
+            f"{what} {path} is a truncated JPEG (no end-of-image marker after its last scan); "
+            "copy it again from its source"
+        )
+    image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
+    if image is None:
+        raise ValueError(
+            f"{what} {path} cannot be read as an image (not a PNG, JPEG or BMP file, or a "
+            "damaged one); copy it again from its source"
+        )
+    return image
 
 
 def frame_files(folder: str | os.PathLike) -> list[tuple[int, Path]]:
@@ -43,7 +88,14 @@ def frame_files(folder: str | os.PathLike) -> list[tuple[int, Path]]:
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"frame folder {folder} does not exist")
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
+    images = sorted(p for p in folder.iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
+    hidden = [p.name for p in images if p.name.startswith(".")]
+    if hidden:
+        log.info(
+            "frame folder %s: %d hidden image file(s) skipped, e.g. %s (macOS metadata?)",
+            folder, len(hidden), hidden[0],
+        )  # fmt: skip
+    files = [p for p in images if not p.name.startswith(".")]
     if not files:
         raise ValueError(
             f"frame folder {folder} holds no .png or .jpg image; put the frames there "
@@ -93,9 +145,7 @@ def _folder_frames(
     """``(index, frame)`` of the given frame files; all must have the size of the first."""
     size = None
     for index, path in files:
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if image is None:
-            raise ValueError(f"frame {path} cannot be read as an image; is it a valid PNG/JPEG?")
+        image = read_image_file(path, what="frame")
         if size is None:
             size = image.shape[:2]
         elif image.shape[:2] != size:
@@ -121,6 +171,13 @@ def iter_frames(
         files = frame_files(path)
         first, last = files[0][0], files[-1][0]
         chosen = [(i, p) for i, p in files if i >= start and (end is None or i < end)]
+        if not chosen and first <= start and end is not None and end <= last + 1:
+            before = max(i for i, _ in files if i < start)
+            after = min(i for i, _ in files if i >= start)
+            raise ValueError(
+                f"frame folder {path}: segment [{start}, {end}) falls in a gap of its numbering "
+                f"(no frame between {before} and {after}); fix start/end in the video sheet"
+            )
         if not chosen or (end is not None and end > last + 1):
             raise ValueError(
                 f"frame folder {path}: segment [{start}, {end}) lies outside its frames "

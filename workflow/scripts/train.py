@@ -8,6 +8,7 @@ from pathlib import Path
 
 import torch
 
+from endodepth.atomic import exclusive_job
 from endodepth.learning.model import ModelOptions
 from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
 from endodepth.rule_log import log_to
@@ -24,13 +25,14 @@ def main() -> None:
         checkpoint=fold / "checkpoints" / "last.pt",
         best_checkpoint=fold / "checkpoints" / "best.pt",
     )
-    train(
-        TrainingOptions.from_config(snakemake.params.training),
-        ModelOptions.from_config(snakemake.params.model),
-        snakemake.input.training,
-        snakemake.input.validation,
-        outputs,
-    )
+    with exclusive_job(outputs.model):
+        train(
+            TrainingOptions.from_config(snakemake.params.training),
+            ModelOptions.from_config(snakemake.params.model),
+            snakemake.input.training,
+            snakemake.input.validation,
+            outputs,
+        )
 
 
 if __name__ == "__main__":

@@ -15,6 +15,8 @@ nearly constant depth: a linear output around 0 makes the Depth Scaling layer's 
 
 from __future__ import annotations
 
+import pickle
+import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import ClassVar, Literal
@@ -28,6 +30,7 @@ from endodepth.options import StageOptions
 
 __all__ = [
     "FCDenseNet",
+    "ModelFileError",
     "ModelOptions",
     "load_model",
     "model_state",
@@ -228,11 +231,94 @@ def save_model(model: FCDenseNet, path: str | Path) -> None:
         torch.save(model_state(model), partial)
 
 
+class ModelFileError(ValueError):
+    """A ``model.pt`` that :func:`load_model` cannot load; the message names the file, what is
+    wrong with it and what to do."""
+
+
+_REMEDY = "use a model.pt written by endodepth's train rule or save_model (delete it to retrain)"
+
+
+def _read_checkpoint(path: Path, map_location: str | torch.device) -> dict:
+    """The dict of ``model.pt`` at ``path`` with its two keys, else :class:`ModelFileError`."""
+    if path.stat().st_size == 0:
+        raise ModelFileError(f"{path} is empty; {_REMEDY}")
+    if not zipfile.is_zipfile(path):
+        with open(path, "rb") as file:
+            zip_start = file.read(4) == b"PK\x03\x04"
+        what = "is truncated (an interrupted copy?)" if zip_start else "is not a PyTorch file"
+        raise ModelFileError(f"{path} {what}; {_REMEDY}")
+    try:
+        checkpoint = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError:
+        raise ModelFileError(
+            f"{path} holds Python objects besides weights (e.g. a whole network saved with "
+            f"torch.save(model)), which are not loaded; {_REMEDY}"
+        ) from None
+    except (RuntimeError, EOFError, OSError) as error:
+        first_line = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise ModelFileError(f"{path} is damaged ({first_line}); {_REMEDY}") from None
+    if not isinstance(checkpoint, dict):
+        raise ModelFileError(
+            f"{path} holds a {type(checkpoint).__name__}, not a model (a dict of 'state_dict' "
+            f"and 'model'); {_REMEDY}"
+        )
+    missing = [key for key in ("state_dict", "model") if key not in checkpoint]
+    if missing:
+        if all(isinstance(value, torch.Tensor) for value in checkpoint.values()):
+            what = "holds a bare state dict without the architecture (torch.save(state_dict)?)"
+        else:
+            what = f"lacks the key(s) {missing} of a model.pt"
+        raise ModelFileError(f"{path} {what}; {_REMEDY}")
+    return checkpoint
+
+
+def _state_mismatch(expected: dict, found: dict) -> str:
+    """One line saying how the state dict ``found`` differs from ``expected`` ("" where not)."""
+    missing = [key for key in expected if key not in found]
+    unexpected = [key for key in found if key not in expected]
+    shapes = [
+        f"{key} {tuple(found[key].shape)} in the file, {tuple(expected[key].shape)} expected"
+        for key in expected
+        if key in found and tuple(found[key].shape) != tuple(expected[key].shape)
+    ]
+    parts = [
+        f"{len(keys)} {kind} (e.g. {keys[0]})"
+        for kind, keys in [
+            ("keys missing", missing),
+            ("keys unexpected", unexpected),
+            ("shapes differ", shapes),
+        ]
+        if keys
+    ]
+    return "; ".join(parts)
+
+
 def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> FCDenseNet:
-    """Load a trained model written by training (``model.pt``), in eval mode."""
-    checkpoint = torch.load(path, map_location=map_location, weights_only=True)
-    if "state_dict" not in checkpoint or "model" not in checkpoint:
-        raise ValueError(f"{path} is not a model checkpoint (needs 'state_dict' and 'model')")
-    model = FCDenseNet(ModelOptions.from_config(checkpoint["model"]))
-    model.load_state_dict(checkpoint["state_dict"])
+    """Load a trained model written by :func:`save_model` (``model.pt``), in eval mode.
+
+    A file that is empty, truncated, not a PyTorch file, not a ``model.pt`` or whose weights do
+    not fit the architecture it names (another architecture or another version of endodepth)
+    is a :class:`ModelFileError` naming the file and the cause, in one line."""
+    path = Path(path)
+    checkpoint = _read_checkpoint(path, map_location)
+    try:
+        options = ModelOptions.from_config(checkpoint["model"])
+    except (TypeError, ValueError) as error:
+        raise ModelFileError(
+            f"{path}: its architecture cannot be read ({error}); written by another version of "
+            f"endodepth? {_REMEDY}"
+        ) from None
+    model = FCDenseNet(options)
+    state = checkpoint["state_dict"]
+    if isinstance(state, dict):
+        mismatch = _state_mismatch(model.state_dict(), state)
+    else:
+        mismatch = f"'state_dict' is a {type(state).__name__}"
+    if mismatch:
+        raise ModelFileError(
+            f"{path}: its weights do not fit the architecture it names ({mismatch}): another "
+            f"architecture or version of endodepth? {_REMEDY}"
+        )
+    model.load_state_dict(state)
     return model.eval()

@@ -12,6 +12,12 @@ every frame) unless the camera comes with a field-of-view mask (:func:`read_fov_
 is mapped into the undistorted image and eroded, so that SfM and the sparse data ignore it.
 Pixels follow OpenCV.
 
+Every mask file is read by :func:`read_mask`, with one rule: a pixel is inside the field of view
+where its gray value is not 0 and at least half the mask's largest value (so 0/255, 0/1,
+anti-aliased and JPEG-compressed masks all work). A field of view covering less than
+:data:`MIN_FIELD_OF_VIEW` of the frame (an all-black or inverted mask, a video too dark to find
+it in) is an error naming the file or video (:func:`check_field_of_view`).
+
 On disk (one folder per video, written by the ``undistort`` stage)::
 
     images/000042.png   undistorted RGB frames, named by their source index (endodepth.video)
@@ -22,6 +28,7 @@ On disk (one folder per video, written by the ``undistort`` stage)::
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,18 +46,21 @@ from endodepth.camera import (
     write_camera,
 )
 from endodepth.options import StageOptions
-from endodepth.video import write_image
+from endodepth.video import read_image_file, write_image
 
 __all__ = [
     "FRAME_NAME_DIGITS",
+    "MIN_FIELD_OF_VIEW",
     "UndistortedFolder",
     "UndistortionOptions",
+    "check_field_of_view",
     "frame_from_name",
     "frame_name",
     "is_distortion_free",
     "processing_camera",
     "raw_fov_mask",
     "read_fov_mask",
+    "read_mask",
     "read_undistorted",
     "to_processing",
     "undistort_frame",
@@ -60,6 +70,7 @@ __all__ = [
 ]
 
 FRAME_NAME_DIGITS = 6
+MIN_FIELD_OF_VIEW = 0.05  # the least fraction of the frame a field of view may cover
 
 
 @dataclass(frozen=True)
@@ -118,12 +129,21 @@ def _dark_border_seeds(region: np.ndarray) -> list[tuple[int, int]]:
     return [(x, y) for x, y in border if region[y, x] == 0]
 
 
-def processing_camera(recorded: Camera, processing_width: int | None) -> Camera:
+def processing_camera(
+    recorded: Camera, processing_width: int | None, source: str = "the camera"
+) -> Camera:
     """The camera of the frames at the processing resolution: ``processing_width`` wide (``None``:
     as recorded), the height scaled alike and rounded, intrinsics by
-    :func:`endodepth.camera.scaled_camera`."""
+    :func:`endodepth.camera.scaled_camera`. A width above the recorded one (an upscale, which
+    invents pixels) is a ``ValueError`` naming ``source``, the camera's calibration."""
     if processing_width is None or processing_width == recorded.width:
         return recorded
+    if processing_width > recorded.width:
+        raise ValueError(
+            f"{source}: processing_width {processing_width} is above the recorded frames' width "
+            f"{recorded.width}; set the camera's processing_width (camera sheet, else "
+            f"undistort.processing_width) to at most {recorded.width} or leave it empty"
+        )
     height = max(1, round(recorded.height * processing_width / recorded.width))
     return scaled_camera(recorded, processing_width, height)
 
@@ -145,23 +165,40 @@ def to_processing(
     return cv2.resize(frame, size, interpolation=cv2.INTER_AREA)
 
 
+def check_field_of_view(mask: np.ndarray, source: str, remedy: str) -> None:
+    """``ValueError`` naming ``source`` and ``remedy`` when the field of view ``mask: (H, W)``
+    bool covers less than :data:`MIN_FIELD_OF_VIEW` of the frame."""
+    if mask.mean() < MIN_FIELD_OF_VIEW:
+        raise ValueError(
+            f"{source}: the field of view covers {100 * mask.mean():.1f} % of the frame, less "
+            f"than {100 * MIN_FIELD_OF_VIEW:.0f} %; {remedy}"
+        )
+
+
+def read_mask(path: str | Path) -> np.ndarray:
+    """The field of view ``(H, W)`` bool of the mask image ``path`` (the one rule of the module
+    docstring), checked by :func:`check_field_of_view`; ``ValueError`` naming the file."""
+    image = read_image_file(path, cv2.IMREAD_GRAYSCALE, what="field-of-view mask")
+    inside = image >= max(1, math.ceil(image.max() / 2))
+    remedy = "inside is where a mask is at least half its largest value: black or inverted?"
+    check_field_of_view(inside, f"field-of-view mask {path}", remedy)
+    return inside
+
+
 def read_fov_mask(path: str | Path, recorded: Camera, processing: Camera) -> np.ndarray:
-    """A given field-of-view mask ``(H, W)`` bool (image, non-zero inside) of the recorded frames,
+    """A given field-of-view mask ``(H, W)`` bool of the recorded frames (:func:`read_mask`),
     checked for size and resized to the ``processing`` camera's (inside where over half the
     area is)."""
-    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if image is None:
-        raise ValueError(f"field-of-view mask {path} cannot be read as an image (PNG, BMP, JPEG)")
-    if image.shape != (recorded.height, recorded.width):
+    inside = read_mask(path)
+    if inside.shape != (recorded.height, recorded.width):
         raise ValueError(
-            f"field-of-view mask {path} is {image.shape[1]}x{image.shape[0]} but the camera's "
+            f"field-of-view mask {path} is {inside.shape[1]}x{inside.shape[0]} but the camera's "
             f"frames are {recorded.width}x{recorded.height}; give the mask of the recorded frames"
         )
-    inside = (image > 127).astype(np.float32)
     if inside.shape != (processing.height, processing.width):
         size = (processing.width, processing.height)
-        inside = cv2.resize(inside, size, interpolation=cv2.INTER_AREA)
-    return inside > 0.5
+        inside = cv2.resize(inside.astype(np.float32), size, interpolation=cv2.INTER_AREA) > 0.5
+    return inside
 
 
 def is_distortion_free(camera: Camera) -> bool:
@@ -228,12 +265,13 @@ class UndistortedFolder:
         return read_camera(self.camera_path)
 
     def mask(self) -> np.ndarray:
-        """Eroded field of view ``(H, W)`` bool."""
-        return cv2.imread(str(self.mask_path), cv2.IMREAD_GRAYSCALE) > 127
+        """Eroded field of view ``(H, W)`` bool (:func:`read_mask`)."""
+        return read_mask(self.mask_path)
 
     def read_image(self, name: str) -> np.ndarray:
-        """Frame ``(H, W, 3)`` uint8 RGB."""
-        return cv2.cvtColor(cv2.imread(str(self.images / name)), cv2.COLOR_BGR2RGB)
+        """Frame ``(H, W, 3)`` uint8 RGB; ``ValueError`` naming the file when it is damaged."""
+        image = read_image_file(self.images / name, what="undistorted frame")
+        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
     def check(self) -> None:
         """Raise ``FileNotFoundError`` naming what is missing from the folder."""
