@@ -12,13 +12,18 @@ SIGXFSZ), so it needs no root.
 from __future__ import annotations
 
 import contextlib
+import logging
+import os
 import re
 import resource
+import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 import pytest
@@ -28,21 +33,41 @@ import yaml
 from training_data_scene import render_checkerboard, render_terrain
 from workflow_runner import REPOSITORY, Run, RunResult, snakemake_runs
 
-from endodepth.camera import Camera
+from endodepth import atomic
+from endodepth.atomic import atomic_path, exclusive_job
+from endodepth.camera import Camera, read_intrinsics
 from endodepth.evaluation.ct import check_ct_units, read_landmarks, read_surface
 from endodepth.learning.device import resolve_device
-from endodepth.learning.model import ModelOptions
+from endodepth.learning.model import (
+    FCDenseNet,
+    ModelFileError,
+    ModelOptions,
+    load_model,
+    model_state,
+    save_model,
+)
 from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
+from endodepth.sheets import SheetError, read_sheet
 from endodepth.synthetic.surface_scene import make_video, surface_mesh
 from endodepth.training_data.calibration import (
     CalibrationError,
     CalibrationOptions,
     Checkerboard,
     calibrate_camera,
+    known_calibration,
+    load_calibration,
+    save_calibration,
 )
 from endodepth.training_data.sparse_video import save_sparse_video
-from endodepth.training_data.undistortion import write_undistorted
-from endodepth.video import read_frames, write_image, write_video
+from endodepth.training_data.undistortion import (
+    check_field_of_view,
+    processing_camera,
+    raw_fov_mask,
+    read_fov_mask,
+    read_mask,
+    write_undistorted,
+)
+from endodepth.video import iter_frames, read_frames, read_image_file, write_image, write_video
 
 LANDMARKS_HEADER = "frame,landmark,u,v,x_mm,y_mm,z_mm\n"
 
@@ -382,6 +407,346 @@ def test_killed_training_leaves_no_model_and_resumes_byte_identical(
     )
 
 
+# ---- the real-footage path (issue 31): frames, intrinsics, masks, sheets, model files ----------
+
+SHARED = Path(os.environ.get("ENDODEPTH_SHARED", REPOSITORY.parent / "shared"))
+REAL_FRAMES = SHARED / "data" / "real_sinus_dev"
+SCHEMAS = REPOSITORY / "workflow/schemas"
+
+
+def jpeg_bytes() -> bytes:
+    """A 160x120 JPEG of blurred noise."""
+    image = cv2.GaussianBlur(noise_frames(1, 120, 160)[0], (0, 0), 3)
+    ok, data = cv2.imencode(".jpg", image)
+    assert ok
+    return data.tobytes()
+
+
+def test_truncated_jpeg_frame_is_named(tmp_path):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    data = jpeg_bytes()
+    (folder / "000001.jpg").write_bytes(data)
+    (folder / "000002.jpg").write_bytes(data[: len(data) * 2 // 3])
+    (folder / "000003.jpg").write_bytes(data)
+    assert cv2.imread(str(folder / "000002.jpg")) is not None  # OpenCV alone fills it with grey
+    frames = iter_frames(folder)
+    assert next(frames)[0] == 1
+    with pytest.raises(ValueError, match=r"frame .*/000002\.jpg is a truncated JPEG"):
+        next(frames)
+
+
+def test_damaged_png_frame_is_named(tmp_path):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    write_image(folder / "000001.png", noise_frames(1)[0])
+    data = (folder / "000001.png").read_bytes()
+    (folder / "000002.png").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match=r"frame .*/000002\.png cannot be read as an image"):
+        read_frames(folder)
+
+
+def test_jpeg_with_bytes_after_its_end_marker_is_whole(tmp_path):
+    data = jpeg_bytes()
+    (tmp_path / "padded.jpg").write_bytes(data + b"\0" * 64)  # a maker's trailer or padding
+    np.testing.assert_array_equal(
+        read_image_file(tmp_path / "padded.jpg"),
+        cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),
+    )
+
+
+@pytest.mark.skipif(not REAL_FRAMES.is_dir(), reason=f"real frames not found at {REAL_FRAMES}")
+def test_real_frames_pass_the_decode_check():
+    assert [index for index, _ in iter_frames(REAL_FRAMES)] == list(range(4584, 4619))
+
+
+@pytest.mark.parametrize(
+    ("line", "key", "value"),
+    [
+        ("fx: .nan", "fx", "nan"),
+        ("fy: .inf", "fy", "inf"),
+        ("cy: .inf", "cy", "inf"),
+        ("distortion: [.nan, 0, 0, 0, 0]", "distortion/0", "nan"),
+        ("distortion: [0, 0, 0, -.inf]", "distortion/3", "-inf"),
+    ],
+)
+def test_nan_or_inf_in_an_intrinsics_file_is_named(tmp_path, line, key, value):
+    good = {"width": 240, "height": 200, "fx": 150.0, "fy": 150.0, "cx": 120.0, "cy": 100.0}
+    good["distortion"] = [0.0] * 5
+    lines = [f"{k}: {v}" for k, v in good.items() if k != key.split("/")[0]] + [line]
+    path = tmp_path / "scope.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    pattern = rf"scope\.yaml is not a valid intrinsics file: {key}: {value} is not a finite number"
+    with pytest.raises(ValueError, match=pattern):
+        read_intrinsics(path)
+
+
+def test_nan_in_a_json_intrinsics_or_calibration_file_is_named(tmp_path):
+    (tmp_path / "scope.json").write_text(
+        '{"width": 240, "height": 200, "fx": NaN, "fy": 150, "cx": 120, "cy": 100, '
+        '"distortion": [0, 0, 0, 0]}'
+    )
+    with pytest.raises(ValueError, match=r"scope\.json is not a valid intrinsics file: fx: nan"):
+        read_intrinsics(tmp_path / "scope.json")
+    calibration = known_calibration(replace(CAMERA, distortion=(np.nan, 0.0, 0.0, 0.0, 0.0)))
+    save_calibration(tmp_path / "calibration.json", calibration)
+    pattern = r"calibration\.json is not a valid calibration file .*: distortion/0: nan is not a"
+    with pytest.raises(ValueError, match=pattern):
+        load_calibration(tmp_path / "calibration.json")
+
+
+def circle(shape=(60, 80), radius=22) -> np.ndarray:
+    rows, columns = np.mgrid[: shape[0], : shape[1]]
+    return np.hypot(rows - shape[0] / 2, columns - shape[1] / 2) <= radius
+
+
+def test_one_mask_rule_for_255_1_and_jpeg_masks(tmp_path):
+    inside = circle()
+    assert cv2.imwrite(str(tmp_path / "mask255.png"), inside.astype(np.uint8) * 255)
+    assert cv2.imwrite(str(tmp_path / "mask1.png"), inside.astype(np.uint8))  # 0/1, once 0 %
+    assert cv2.imwrite(str(tmp_path / "mask.jpg"), inside.astype(np.uint8) * 255)
+    np.testing.assert_array_equal(read_mask(tmp_path / "mask255.png"), inside)
+    np.testing.assert_array_equal(read_mask(tmp_path / "mask1.png"), inside)
+    assert (read_mask(tmp_path / "mask.jpg") != inside).mean() < 0.01  # JPEG's ringing is outside
+    camera = Camera.pinhole(np.diag([70.0, 70.0, 1.0]), 80, 60)
+    np.testing.assert_array_equal(read_fov_mask(tmp_path / "mask1.png", camera, camera), inside)
+
+
+@pytest.mark.skipif(not REAL_FRAMES.is_dir(), reason=f"real frames not found at {REAL_FRAMES}")
+def test_anti_aliased_real_mask_keeps_its_field_of_view():
+    mask = REAL_FRAMES / "undistorted_mask.bmp"  # every gray value 0..255 on its edge
+    np.testing.assert_array_equal(
+        read_mask(mask), cv2.imread(str(mask), cv2.IMREAD_GRAYSCALE) > 127
+    )
+
+
+@pytest.mark.parametrize(("radius", "percent"), [(0, "0.0"), (7, "3.1")])
+def test_empty_or_near_empty_mask_is_named(tmp_path, radius, percent):
+    image = (circle(radius=radius) if radius else np.zeros((60, 80), bool)).astype(np.uint8)
+    assert cv2.imwrite(str(tmp_path / "mask.png"), image * 255)
+    camera = Camera.pinhole(np.diag([70.0, 70.0, 1.0]), 80, 60)
+    pattern = rf"mask\.png: the field of view covers {percent} % of the frame, less than 5 %"
+    with pytest.raises(ValueError, match=pattern):
+        read_fov_mask(tmp_path / "mask.png", camera, camera)
+
+
+def test_field_of_view_of_a_dark_video_is_refused():
+    frames = np.zeros((4, 60, 80, 3), np.uint8)
+    frames[:, 20:26, 30:36] = 200  # a bright speck in a dark video
+    with pytest.raises(ValueError, match=r"v1\.mp4: the field of view covers 0\.8 % of the"):
+        check_field_of_view(raw_fov_mask(frames, 12), "data/v1.mp4", "lower mask_threshold")
+
+
+def test_sheet_row_with_more_cells_than_the_header_is_named(tmp_path):
+    path = tmp_path / "videos.tsv"
+    path.write_text(
+        "video\tpatient\tcamera\tvideo_file\n# a comment\n"
+        "v1\tp1\tcam1\tdata/v1.mp4\nv2\tp2\tcam1\tdata/v2.mp4\t\n"  # a trailing tab
+    )
+    schema = yaml.safe_load((SCHEMAS / "videos.schema.yaml").read_text())
+    pattern = r"videos\.tsv, row 2 \(video v2\): 5 cells but the header has 4 columns; remove"
+    with pytest.raises(SheetError, match=pattern):
+        read_sheet(path, schema, "videos")
+
+
+def write_checkpoint(path: Path, change) -> None:
+    """A model.pt whose contents are ``change(model_state(...))``."""
+    torch.save(change(model_state(FCDenseNet(MODEL))), path)
+
+
+def other_architecture(state: dict) -> dict:
+    wider = ModelOptions(
+        **(MODEL.to_dict() | {"growth": 6, "down_layers": (2, 2, 2)} | {"up_layers": (2, 2, 2)})
+    )
+    return state | {"state_dict": FCDenseNet(wider).state_dict()}
+
+
+MODEL_FILES = {
+    "empty": (lambda path: path.write_bytes(b""), r"is empty"),
+    "text": (lambda path: path.write_text("not a model\n"), r"is not a PyTorch file"),
+    "tensor": (lambda path: torch.save(torch.zeros(3), path), r"holds a Tensor, not a model"),
+    "state_dict": (
+        lambda path: torch.save(FCDenseNet(MODEL).state_dict(), path),
+        r"holds a bare state dict without the architecture",
+    ),
+    "network": (
+        lambda path: torch.save(FCDenseNet(MODEL), path),
+        r"holds Python objects besides weights",
+    ),
+    "architecture": (
+        lambda path: write_checkpoint(path, other_architecture),
+        r"its weights do not fit the architecture it names \(\d+ keys unexpected \(e\.g\. "
+        r"down_blocks\.2\..*; \d+ shapes differ \(e\.g\. .* in the file, .* expected\)\)",
+    ),
+    "version": (
+        lambda path: write_checkpoint(
+            path, lambda state: state | {"model": state["model"] | {"dropout": 0.2}}
+        ),
+        r"its architecture cannot be read .*unknown key\(s\) \['dropout'\].*another version",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", [*MODEL_FILES, "truncated"])
+def test_bad_model_file_is_named_in_one_line(tmp_path, case):
+    path = tmp_path / "model.pt"
+    if case == "truncated":
+        save_model(FCDenseNet(MODEL), path)
+        path.write_bytes(path.read_bytes()[:-1000])
+        pattern = r"is truncated"
+    else:
+        write, pattern = MODEL_FILES[case]
+        write(path)
+    with pytest.raises(ModelFileError) as error:
+        load_model(path)
+    message = str(error.value)
+    assert re.search(rf"^{re.escape(str(path))}:? {pattern}", message), message
+    assert "\n" not in message and message.endswith("(delete it to retrain)")
+
+
+def test_sparse_data_on_full_disk_names_the_folder(tmp_path):
+    video, _ = make_video(
+        n_frames=8, height=64, width=80, n_points=40, seed=0, scene=surface_mesh()
+    )
+    out = tmp_path / "v1" / "sparse"
+    pattern = r"writing .*/v1/sparse failed: \d+ requested and \d+ written \(disk full or not"
+    with file_size_limit(60_000), pytest.raises(OSError, match=pattern):
+        with atomic_path(out) as folder:
+            save_sparse_video(folder, video)  # NumPy's short write names no file
+    assert list((tmp_path / "v1").iterdir()) == []
+
+
+def test_segment_in_a_gap_of_the_numbering_is_named(tmp_path):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for index in [*range(5), *range(20, 25)]:
+        write_image(folder / f"{index:06d}.png", noise_frames(1, 8, 8)[0])
+    pattern = r"segment \[8, 15\) falls in a gap of its numbering \(no frame between 4 and 20\)"
+    with pytest.raises(ValueError, match=pattern):
+        list(iter_frames(folder, 8, 15))
+
+
+def test_hidden_apple_double_files_are_skipped_with_a_log_line(tmp_path, caplog):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for index in [1, 2]:
+        write_image(folder / f"{index:06d}.jpg", noise_frames(1, 8, 8)[0])
+        (folder / f"._{index:06d}.jpg").write_bytes(b"\x00\x05\x16\x07" + bytes(4092))
+    with caplog.at_level(logging.INFO, logger="endodepth.video"):
+        assert [index for index, _ in iter_frames(folder)] == [1, 2]
+    assert "2 hidden image file(s) skipped, e.g. ._000001.jpg" in caplog.text
+
+
+def test_processing_width_above_the_recorded_width_is_refused():
+    pattern = r"cam1/calibration\.json: processing_width 160 is above the recorded frames' width 80"
+    with pytest.raises(ValueError, match=pattern):
+        processing_camera(CAMERA, 160, "results/cameras/cam1/calibration.json")
+
+
+def test_two_writers_of_one_output_are_not_blamed_on_the_disk(tmp_path):
+    """Two runs with --nolock write the same temporary: the second finds it there, the first
+    finds it gone (the second removed it when it failed)."""
+    out = tmp_path / "undistorted"
+    collision = r"another run may be writing the same output"
+    with pytest.raises(OSError, match=rf"undistorted failed: No such file .*; {collision}"):
+        with atomic_path(out) as first:
+            first.mkdir()
+            with pytest.raises(OSError, match=rf"undistorted failed: File exists: .*; {collision}"):
+                with atomic_path(out) as second:
+                    second.mkdir()
+    assert list(tmp_path.iterdir()) == []
+
+
+# ---- one job per output: exclusive_job against an orphaned job ---------------------------------
+
+HOLD_SCRIPT = """
+import fcntl, os, signal, socket, sys, time
+from pathlib import Path
+from endodepth.atomic import exclusive_job
+output, mode = Path(sys.argv[1]), sys.argv[2]
+if mode == "elsewhere":  # a job of another host on a shared file system, for a second
+    output.parent.mkdir(parents=True)
+    fd = os.open(output.with_name(output.name + ".lock"), os.O_RDWR | os.O_CREAT)
+    fcntl.lockf(fd, fcntl.LOCK_EX)
+    os.write(fd, f"{os.getpid()} not-{socket.gethostname()}".encode())
+    print("holding", flush=True)
+    time.sleep(1.5)
+    sys.exit(0)
+if mode == "stubborn":
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+with exclusive_job(output):
+    for stale in [output.name + ".tmp", output.name + ".work"]:
+        (output.parent / stale).mkdir()
+    (output.parent / f".{output.stem}.tmp{output.suffix}").write_text("half written")
+    print("holding", flush=True)
+    time.sleep(600)
+"""
+
+
+@contextlib.contextmanager
+def job_holding(output: Path, mode: str = "running"):
+    """A real process that holds the guard of ``output`` (and has begun its temporaries)."""
+    process = subprocess.Popen(
+        [sys.executable, "-c", HOLD_SCRIPT, str(output), mode], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert process.stdout.readline() == "holding\n"
+        yield process
+    finally:
+        process.kill()
+        process.wait()
+        process.stdout.close()
+
+
+def names(folder: Path) -> list[str]:
+    return sorted(path.name for path in folder.iterdir())
+
+
+def test_exclusive_job_stops_an_orphan_still_writing_the_output(tmp_path, caplog):
+    output = tmp_path / "v1" / "sfm"
+    with job_holding(output) as orphan, caplog.at_level(logging.INFO, logger="endodepth.atomic"):
+        assert names(output.parent) == [".sfm.tmp", "sfm.lock", "sfm.tmp", "sfm.work"]
+        with exclusive_job(output):
+            assert orphan.wait(timeout=5) == -signal.SIGTERM
+            assert names(output.parent) == ["sfm.lock"]  # the orphan's temporaries are gone
+            assert (output.parent / "sfm.lock").read_text().split()[0] == str(os.getpid())
+    assert f"stopping process {orphan.pid} (SIGTERM)" in caplog.text
+    assert names(output.parent) == []  # no lock file left, and no output made
+
+
+def test_exclusive_job_after_a_killed_job_removes_its_leftovers(tmp_path):
+    output = tmp_path / "fold_p1" / "model.pt"
+    with job_holding(output) as job:
+        job.kill()
+        job.wait()
+    assert names(output.parent) == [
+        ".model.tmp.pt",
+        "model.pt.lock",
+        "model.pt.tmp",
+        "model.pt.work",
+    ]
+    start = time.monotonic()
+    with exclusive_job(output):
+        assert time.monotonic() - start < 1  # nothing to stop: the kernel let go of the lock
+        assert names(output.parent) == ["model.pt.lock"]
+    assert names(output.parent) == []
+
+
+def test_exclusive_job_kills_an_orphan_that_ignores_sigterm(tmp_path, monkeypatch):
+    monkeypatch.setattr(atomic, "STOP_GRACE_S", 0.5)
+    output = tmp_path / "v1" / "undistorted"
+    with job_holding(output, "stubborn") as orphan, exclusive_job(output):
+        assert orphan.wait(timeout=5) == -signal.SIGKILL
+
+
+def test_exclusive_job_waits_for_a_job_of_another_host(tmp_path, caplog):
+    output = tmp_path / "v1" / "undistorted"
+    with job_holding(output, "elsewhere") as other:
+        with caplog.at_level(logging.INFO, logger="endodepth.atomic"), exclusive_job(output):
+            assert other.wait(timeout=5) == 0  # it ended by itself, not signalled
+    assert f"waiting for process {other.pid} on not-" in caplog.text
+
+
 # ---- the workflow: config and sheet checks at start, cross-video failures ---------------------
 #
 # All workflow cases share one working directory and one batch of Snakemake runs (the module
@@ -662,6 +1027,7 @@ def test_bad_videos_fail_alone_with_keep_going(runs):
     assert "data/empty.mp4" in (logs / "undistort/empty.log").read_text()
     assert "data/fake.mp4 cannot be opened" in (logs / "undistort/fake.log").read_text()
     assert "data/cut.mp4" in (logs / "undistort/cut.log").read_text()
+    assert list((workdir / "results").rglob("*.lock")) == []  # every job let go of its guard
     calibration = (logs / "calibrate/cam2.log").read_text()
     assert "data/blank.mp4: the 9x6 checkerboard was found in 0 of 8 frames" in calibration
     assert result.changed == []  # v1's outputs untouched

@@ -35,7 +35,7 @@ properties:
     description: Known intrinsics file (YAML or JSON; width, height, fx, fy, cx, cy, distortion; docs/data-formats.md).
   fov_mask:
     type: string
-    description: Optional field-of-view mask image of the recorded frames (non-zero inside, the frames' size), used instead of the mask computed from the video.
+    description: Optional field-of-view mask image of the recorded frames (the frames' size; inside where the gray value is not 0 and at least half the mask's largest value, so 0/255, 0/1 and JPEG masks work; a field of view under 5 % of the frame is an error; docs/data-formats.md), used instead of the mask computed from the video.
   processing_width:
     type: integer
     minimum: 16
