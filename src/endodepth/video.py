@@ -6,12 +6,12 @@ A *source* is either a video file or a folder of numbered frames (``.png``, ``.j
 file name in a folder (the last run of digits: ``00004584.jpg`` -> 4584, ``frame_12.png`` -> 12);
 a folder's frames are taken in the order of these numbers, and images without a number in their
 name (e.g. a mask lying beside the frames) are not frames, nor are hidden files (names starting
-with ``.``, e.g. the ``._00004584.jpg`` metadata files macOS writes on other file systems: they are
-skipped with a log line). A *segment* ``start, end, stride``
-takes the frames with ``start <= index < end`` (``start`` inclusive, ``end`` exclusive;
-``end = None``: to the last frame), then every ``stride``-th of them from the first. A segment
-that holds no frame or whose ``end`` reaches past the last frame (``end > last + 1``) is an
-error, as are a folder without frames and frames of different sizes.
+with ``.``, e.g. the ``._00004584.jpg`` metadata files macOS writes on other file systems), which
+are skipped with a log line. A *segment* ``start, end, stride`` takes the frames with
+``start <= index < end`` (``start`` inclusive, ``end`` exclusive; ``end = None``: to the last
+frame), then every ``stride``-th of them from the first. A segment that holds no frame (outside
+the frames, or in a gap of a folder's numbering) or whose ``end`` reaches past the last frame
+(``end > last + 1``) is an error, as are a folder without frames and frames of different sizes.
 
 A frame file that does not decode, or decodes only in part, is an error naming it
 (:func:`read_image_file`): OpenCV returns ``None`` for a damaged PNG, but decodes a truncated JPEG
