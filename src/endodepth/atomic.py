@@ -110,7 +110,9 @@ def _try_lock(lock_path: Path) -> int | None:
             os.close(fd)
             if error.errno in (errno.EACCES, errno.EAGAIN):
                 return None
-            raise
+            raise OSError(
+                error.errno, f"cannot lock {lock_path}: {error.strerror} (no locks on this disk?)"
+            ) from error
         try:
             current = os.stat(lock_path)
         except FileNotFoundError:
