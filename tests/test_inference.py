@@ -205,3 +205,19 @@ def test_a_frame_of_another_size_is_named(tmp_path):
     with pytest.raises(ValueError, match="000003.png.*does not match the camera"):
         write_inference(tmp_path / "out", undistorted, model(), network, InferenceOptions())
     assert not (tmp_path / "out").exists()
+
+
+def test_a_damaged_undistorted_frame_is_named_once(tmp_path):
+    cam = camera(0.5)
+    undistorted = undistorted_folder(tmp_path / "undistorted", cam, 2)
+    path = undistorted.images / frame_name(3)
+    path.write_bytes(path.read_bytes()[:200])  # a PNG cut short
+    network = SparseDataOptions(height=HEIGHT, width=WIDTH)
+    with pytest.raises(ValueError) as error:
+        write_inference(tmp_path / "out", undistorted, model(), network, InferenceOptions())
+    message = str(error.value)
+    assert message.startswith(f"undistorted frame {path} cannot be read as an image")
+    assert message.count("000003.png") == 1 and message.endswith(
+        "rerun the undistort stage for this video"
+    )
+    assert not (tmp_path / "out").exists()

@@ -260,8 +260,9 @@ def _write_image(path: Path, image: np.ndarray) -> None:
 
 def _network_input(undistorted: UndistortedFolder, name: str, view: NetworkView) -> np.ndarray:
     """Network-grid frame of the undistorted image ``name``; ``ValueError`` naming the file."""
+    image = undistorted.read_image(name)  # a damaged file is named there
     try:
-        return view.network_image(undistorted.read_image(name))
+        return view.network_image(image)
     except (ValueError, cv2.error) as error:
         raise ValueError(
             f"{undistorted.images / name}: {error}; every frame of the folder must be a "

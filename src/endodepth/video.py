@@ -60,11 +60,15 @@ def _is_truncated_jpeg(data: bytes) -> bool:
 
 
 def read_image_file(
-    path: str | os.PathLike, flags: int = cv2.IMREAD_COLOR, what: str = "image"
+    path: str | os.PathLike,
+    flags: int = cv2.IMREAD_COLOR,
+    what: str = "image",
+    remedy: str = "copy it again from its source",
 ) -> np.ndarray:
     """The image ``path`` as OpenCV decodes it with ``flags`` (BGR, or gray with
-    ``cv2.IMREAD_GRAYSCALE``); ``ValueError`` naming the ``what`` (e.g. ``"frame"``) and the file
-    when it cannot be read, does not decode or is a truncated JPEG (module docstring)."""
+    ``cv2.IMREAD_GRAYSCALE``); ``ValueError`` naming the ``what`` (e.g. ``"frame"``), the file
+    and ``remedy`` when it cannot be read, does not decode or is a truncated JPEG (module
+    docstring)."""
     try:
         data = Path(path).read_bytes()
     except OSError as error:
@@ -72,13 +76,13 @@ def read_image_file(
     if _is_truncated_jpeg(data):
         raise ValueError(
             f"{what} {path} is a truncated JPEG (no end-of-image marker after its last scan); "
-            "copy it again from its source"
+            f"{remedy}"
         )
     image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     if image is None:
         raise ValueError(
             f"{what} {path} cannot be read as an image (not a PNG, JPEG or BMP file, or a "
-            "damaged one); copy it again from its source"
+            f"damaged one); {remedy}"
         )
     return image
 

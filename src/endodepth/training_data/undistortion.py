@@ -270,7 +270,8 @@ class UndistortedFolder:
 
     def read_image(self, name: str) -> np.ndarray:
         """Frame ``(H, W, 3)`` uint8 RGB; ``ValueError`` naming the file when it is damaged."""
-        image = read_image_file(self.images / name, what="undistorted frame")
+        remedy = "rerun the undistort stage for this video"
+        image = read_image_file(self.images / name, what="undistorted frame", remedy=remedy)
         return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
     def check(self) -> None:
