@@ -1,4 +1,5 @@
-"""Fault injection: every bad input and failure named, nothing half-written (issue 13).
+"""Fault injection: every bad input and failure named, nothing half-written (issue 13; the
+real-footage cases of issue 31 and the guard against orphaned jobs, ``exclusive_job``).
 
 Each case asserts that the message names the file (or config key) and the cause, that the
 failing job leaves no output as if complete, and, in the workflow runs, that other videos'
@@ -408,6 +409,7 @@ def test_killed_training_leaves_no_model_and_resumes_byte_identical(
 
 
 # ---- the real-footage path (issue 31): frames, intrinsics, masks, sheets, model files ----------
+# (a damaged undistorted frame met by inference: tests/test_inference.py)
 
 SHARED = Path(os.environ.get("ENDODEPTH_SHARED", REPOSITORY.parent / "shared"))
 REAL_FRAMES = SHARED / "data" / "real_sinus_dev"
