@@ -1,6 +1,10 @@
 """Config values typed by the schema before validation (``endodepth.config_types``): the nested
 ``--config`` values that Snakemake hands over as strings."""
 
+import shutil
+import subprocess
+import sys
+
 import jsonschema
 import pytest
 import yaml
@@ -56,3 +60,26 @@ def test_additional_properties_schema_applies_to_each_value():
 def test_values_already_typed_are_unchanged():
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
     assert coerce_config_types(config, SCHEMA) == config
+
+
+def dry_run_with(tmp_path, *config: str) -> subprocess.CompletedProcess:
+    """``snakemake -n --config CONFIG`` on a copy of the test configuration ``.test/``, from the
+    repository root."""
+    shutil.copytree(REPOSITORY / ".test/config", tmp_path / "config")
+    command = [sys.executable, "-m", "snakemake", "-n", "--directory", str(tmp_path)]
+    return subprocess.run(
+        [*command, "--config", *config], capture_output=True, text=True, cwd=REPOSITORY
+    )
+
+
+def test_snakemake_accepts_nested_config_values(tmp_path):
+    nested = ["undistort={processing_width: 480}", "sfm={first_octave: -1, deterministic: no}"]
+    result = dry_run_with(tmp_path, *nested, "training={lr_max: 1e-4, channels_last: false}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "rule undistort:" in result.stdout
+
+
+def test_snakemake_names_a_nested_value_of_the_wrong_type(tmp_path):
+    result = dry_run_with(tmp_path, "undistort={processing_width: wide}")
+    assert result.returncode != 0
+    assert "'wide' is not of type 'integer', 'null'" in result.stdout + result.stderr

@@ -1,13 +1,18 @@
-"""End-to-end: the whole chain on a tiny synthetic config, from `synthesize` to `report`.
+"""End-to-end: the test configuration ``.test/`` (three synthetic subjects, a few training
+steps), from `synthesize` to `report`, run as its users run it: ``snakemake --cores 2 --directory
+.test`` from the repository root (on a copy of ``.test/``, so that no run sees another's results).
 
 Real components throughout (Open3D rendering, OpenCV calibration, pycolmap SfM, torch training,
-IMLOP registration). Checks eval.csv's contract, that a second run has nothing to do, that a
-changed evaluation parameter reruns only the evaluation it belongs to, and the study of two
-methods on the fold (a third method added reruns only its own jobs).
+IMLOP registration). Checks eval.csv's contract, the report of the fold, that a second run has
+nothing to do, that a changed evaluation parameter reruns only the evaluation it belongs to, and
+the study of two methods on the fold (a third method added reruns only its own jobs).
 """
 
 import re
+import shutil
 import subprocess
+import sys
+import zipfile
 from pathlib import Path
 
 import pandas as pd
@@ -15,56 +20,27 @@ import pytest
 import yaml
 from workflow_runner import REPOSITORY, snakemake
 
-SUBJECTS = {"p1": "train", "p2": "train", "p3": "test", "c1": "validation"}
-
 pytestmark = pytest.mark.slow
 
-
-def tiny_config() -> dict:
-    config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
-    config["folds"] = {"test": ["p3"], "validation": ["c1"]}
-    config["synthetic"] |= {"frames": 40, "landmark_frames": 3, "calibration_frames": 30}
-    config["sparse_data"] |= {"height": 64, "width": 96}
-    config["model"] |= {"first_channels": 16, "down_layers": [1] * 5, "up_layers": [1] * 5}
-    config["model"]["bottleneck_layers"] = 1
-    config["training"] |= {"epochs": 2, "pairs_per_epoch": 16, "validation_pairs": 8}
-    config["training"] |= {"lambda_2_switch_epoch": 1, "num_workers": 1}
-    config["evaluation"]["ct"]["n_points"] = 500
-    config["study"] = {"folds": ["p3"], "methods": ["sfl+dcl", "photometric-ssim"]}
-    config["study"] |= {"figure_fold": "p3", "scaling": "depth_scaling"}
-    return config
+GENERATED = ["results", "logs", "benchmarks", ".snakemake"]
+"""What a run writes into the folder it runs in (left out of the copy of ``.test/``)."""
 
 
-def sheet() -> str:
-    columns = ["video", "patient", "camera", "video_file", "ct_surface", "landmarks", "truth"]
-    lines = ["\t".join(columns)]
-    for subject in SUBJECTS:
-        folder = f"results/synthetic/{subject}"
-        files = ["video.mp4", "ct_surface.ply", "landmarks.csv", "truth"]
-        lines.append(
-            "\t".join([subject, subject, f"scope_{subject}"] + [f"{folder}/{f}" for f in files])
-        )
-    return "\n".join(lines) + "\n"
-
-
-def camera_sheet() -> str:
-    lines = ["camera\tcalibration\tboard_columns\tboard_rows\tsquare_mm"]
-    for subject in SUBJECTS:
-        calibration = f"results/synthetic/{subject}/calibration.mp4"
-        lines.append(f"scope_{subject}\t{calibration}\t9\t6\t2.0")
-    return "\n".join(lines) + "\n"
+def snakemake_from_the_repository(workdir: Path, *arguments: str) -> subprocess.CompletedProcess:
+    """``snakemake --cores 2 --directory WORKDIR ARGUMENTS`` from the repository root, as the
+    README and .test/config/config.yaml say: Snakemake finds workflow/Snakefile and
+    profiles/default there, and WORKDIR/config/config.yaml by itself."""
+    command = [sys.executable, "-m", "snakemake", "--cores", "2", "--directory", str(workdir)]
+    return subprocess.run(
+        [*command, *arguments], capture_output=True, text=True, cwd=REPOSITORY, timeout=1800
+    )
 
 
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("end_to_end")
-    (root / "config").mkdir()
-    (root / "workflow").symlink_to(REPOSITORY / "workflow")
-    config = tiny_config() | {"videos": "config/videos.tsv"}
-    (root / "config/config.yaml").write_text(yaml.safe_dump(config))
-    (root / "config/videos.tsv").write_text(sheet())
-    (root / "config/cameras.tsv").write_text(camera_sheet())
-    result = snakemake(root, "results/fold_p3/eval.csv", "results/report/report.md")
+    root = tmp_path_factory.mktemp("end_to_end") / ".test"
+    shutil.copytree(REPOSITORY / ".test", root, ignore=shutil.ignore_patterns(*GENERATED))
+    result = snakemake_from_the_repository(root)
     assert result.returncode == 0, result.stderr[-4000:]
     return root
 
@@ -101,8 +77,51 @@ def test_report_and_logs(workdir):
     assert (workdir / "benchmarks/sfm/p3.tsv").is_file()
 
 
+def report_files(archive: Path) -> dict[str, bytes]:
+    """The results in a ``snakemake --report X.zip`` archive (``report/data/raw/ID/NAME``), by
+    name."""
+    with zipfile.ZipFile(archive) as zipped:
+        return {
+            Path(name).name: zipped.read(name)
+            for name in zipped.namelist()
+            if name.startswith("report/data/raw/") and not name.endswith("/")
+        }
+
+
+def test_the_report_of_the_fold_holds_its_tables_and_figures(workdir, tmp_path):
+    """The README's report command, after the main job (the fold's eval.csv), as a zip archive
+    whose files can be read; the HTML report embeds the same."""
+    fold = workdir / "results/fold_p3"
+    archive = tmp_path / "report.zip"
+    result = snakemake_from_the_repository(
+        workdir, "--report", str(archive), "results/fold_p3/eval.csv"
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    files = report_files(archive)
+    assert set(files) == {"eval.csv", "training_curves.csv", "training_curves.png"}
+    for name, content in files.items():
+        assert content == (fold / name).read_bytes(), name
+    html = tmp_path / "report.html"
+    result = snakemake_from_the_repository(
+        workdir, "--report", str(html), "results/fold_p3/eval.csv"
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    text = html.read_text()
+    assert all(name in text for name in files) and "fold_p3" in text
+
+
+def test_the_report_of_the_default_target_adds_the_reports_tables_and_figures(workdir, tmp_path):
+    archive = tmp_path / "report.zip"
+    result = snakemake_from_the_repository(workdir, "--report", str(archive))
+    assert result.returncode == 0, result.stderr[-3000:]
+    files = report_files(archive)
+    report = ["report.md", "ct_residuals.png", "qualitative.png", "training_curves.png"]
+    assert {"eval.csv", "training_curves.csv", *report} <= set(files)
+    assert files["report.md"] == (workdir / "results/report/report.md").read_bytes()
+
+
 def test_second_run_has_nothing_to_do(workdir):
-    dry = snakemake(workdir, "-n", "results/fold_p3/eval.csv", "results/report/report.md")
+    dry = snakemake_from_the_repository(workdir, "-n")
     assert dry.returncode == 0, dry.stderr[-2000:]
     assert "Nothing to be done" in dry.stdout + dry.stderr
 
