@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 
 from endodepth.evaluation.ct import read_first_registered_cloud
-from endodepth.evaluation.report import ct_scale, surface_near
+from endodepth.evaluation.report import ct_scale, summary_html, surface_near
 
 
 def test_ct_scale_is_the_frames_ct_scale():
@@ -68,3 +68,21 @@ def test_fusion_table_puts_the_per_frame_residual_beside_the_fused_scores(tmp_pa
         "| fold | video | model | accuracy mean mm | completeness | per-frame CT residual mm |"
     )
     assert lines[2] == "| fold_p4 | p4 | fused_global | 0.800 | 0.850 | 0.460 |"
+
+
+def test_summary_html_has_one_table_per_evaluation_and_scaling():
+    rows = [
+        ("sfm", "depth_scaling", "abs_rel", 0.1234567, 0.02, 0.11, 40),
+        ("sfm", "depth_scaling", "rmse", 1.5, 0.5, 1.4, 40),
+        ("ct", "similarity", "residual_mm", 0.75, 0.1, 0.7, 3),
+    ]
+    columns = ["evaluation", "scaling", "metric", "mean", "std", "median", "n"]
+    summary = pd.DataFrame(rows, columns=columns)
+    summary.insert(0, "method", "sfl+dcl")
+    summary.insert(0, "fold", "fold_p<3>")
+    page = summary_html(summary)
+    assert page.startswith("<!DOCTYPE html>") and page.count("<table") == 2
+    assert "Evaluation of fold_p&lt;3&gt; (sfl+dcl)" in page
+    sfm, ct = page.index("sfm, scaling: depth_scaling"), page.index("ct, scaling: similarity")
+    assert sfm < page.index("<td>abs_rel</td>") < page.index("<td>rmse</td>") < ct
+    assert "<td>0.1235</td>" in page and "<td>40</td>" in page

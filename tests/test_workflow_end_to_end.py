@@ -90,7 +90,8 @@ def report_files(archive: Path) -> dict[str, bytes]:
 
 def test_the_report_of_the_fold_holds_its_tables_and_figures(workdir, tmp_path):
     """The README's report command, after the main job (the fold's eval.csv), as a zip archive
-    whose files can be read; the HTML report embeds the same."""
+    whose files can be read: the fold's table (CSV, and HTML, which the report shows) and
+    training curves (figure and CSV). The HTML report embeds the same."""
     fold = workdir / "results/fold_p3"
     archive = tmp_path / "report.zip"
     result = snakemake_from_the_repository(
@@ -98,7 +99,8 @@ def test_the_report_of_the_fold_holds_its_tables_and_figures(workdir, tmp_path):
     )
     assert result.returncode == 0, result.stderr[-3000:]
     files = report_files(archive)
-    assert set(files) == {"eval.csv", "training_curves.csv", "training_curves.png"}
+    fold_files = {"eval.csv", "eval.html", "training_curves.csv", "training_curves.png"}
+    assert set(files) == fold_files
     for name, content in files.items():
         assert content == (fold / name).read_bytes(), name
     html = tmp_path / "report.html"
@@ -107,7 +109,7 @@ def test_the_report_of_the_fold_holds_its_tables_and_figures(workdir, tmp_path):
     )
     assert result.returncode == 0, result.stderr[-3000:]
     text = html.read_text()
-    assert all(name in text for name in files) and "fold_p3" in text
+    assert all(name in text for name in fold_files) and "fold_p3" in text
 
 
 def test_the_report_of_the_default_target_adds_the_reports_tables_and_figures(workdir, tmp_path):
@@ -116,7 +118,7 @@ def test_the_report_of_the_default_target_adds_the_reports_tables_and_figures(wo
     assert result.returncode == 0, result.stderr[-3000:]
     files = report_files(archive)
     report = ["report.md", "ct_residuals.png", "qualitative.png", "training_curves.png"]
-    assert {"eval.csv", "training_curves.csv", *report} <= set(files)
+    assert {"eval.csv", "eval.html", "training_curves.csv", *report} <= set(files)
     assert files["report.md"] == (workdir / "results/report/report.md").read_bytes()
 
 

@@ -106,6 +106,12 @@ rule evaluate:
             category="fold_{patient}{method}",
             subcategory="Evaluation",
         ),
+        table=report(
+            "results/fold_{patient}{method}/eval.html",
+            caption="../report/fold_eval.rst",
+            category="fold_{patient}{method}",
+            subcategory="Evaluation",
+        ),
         per_frame="results/fold_{patient}{method}/eval_per_frame.parquet",
     log:
         "logs/evaluate/{patient}{method}.log",

@@ -1,4 +1,5 @@
-"""A fold's evaluation table (eval.csv) and its per-frame values, from the per-video tables."""
+"""A fold's evaluation table (eval.csv, and as an HTML page for the report) and its per-frame
+values, from the per-video tables."""
 
 import logging
 
@@ -6,6 +7,7 @@ import pandas as pd
 
 from endodepth.atomic import atomic_path
 from endodepth.evaluation.fold import summarise
+from endodepth.evaluation.report import summary_html
 from endodepth.rule_log import log_to
 
 log_to(snakemake.log[0], f"evaluation of fold {snakemake.wildcards.patient}")
@@ -17,4 +19,6 @@ with atomic_path(snakemake.output.per_frame) as path:
 summary = summarise(per_frame, f"fold_{snakemake.wildcards.patient}", snakemake.params.method)
 with atomic_path(snakemake.output.summary) as path:
     summary.to_csv(path, index=False)
+with atomic_path(snakemake.output.table) as path:
+    path.write_text(summary_html(summary))
 logging.info("wrote %d summary rows from %d per-frame values", len(summary), len(per_frame))

@@ -1,7 +1,8 @@
 """Result report across folds: the paper's tables for our data and the figures beside them.
 
 Tables (Markdown): Table I (SfM-based evaluation), the dense-truth and CT evaluations, and the
-training-data statistics (calibration, SfM quality, sparse data). Figures (PNG): box plots of
+training-data statistics (calibration, SfM quality, sparse data); and one fold's ``eval.csv`` as
+an HTML page (:func:`summary_html`, shown by ``snakemake --report``). Figures (PNG): box plots of
 the CT residual errors per fold (as the paper's Fig. 4), a qualitative figure (frame | predicted
 depth | true depth | registered cloud over the CT surface), and the training curves.
 Every number comes from a file of the pipeline, named in the report's captions.
@@ -14,6 +15,7 @@ prediction's own scale).
 
 from __future__ import annotations
 
+import html
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -163,6 +165,29 @@ def metrics_tables(folds: list[FoldFiles]) -> str:
         wide = wide.join(frames).reset_index()
         parts.append(f"### {evaluation}, scaling: {scaling}\n\n{_markdown(wide)}")
     return "\n\n".join(parts)
+
+
+SUMMARY_STYLE = (
+    "body{font-family:sans-serif;margin:1em}table{border-collapse:collapse;margin-bottom:1.5em}"
+    "th,td{border:1px solid #ccc;padding:2px 8px;text-align:right}th:first-child,"
+    "td:first-child{text-align:left}"
+)
+
+
+def summary_html(summary: pd.DataFrame) -> str:
+    """One fold's ``eval.csv`` (``summary``: columns fold, method, evaluation, scaling, metric,
+    mean, std, median, n) as an HTML page: a heading with the fold and method, then one table
+    per evaluation and scaling, a row per metric, in the order of ``summary``."""
+    folds = ", ".join(f"{f} ({m})" for f, m in summary[["fold", "method"]].drop_duplicates().values)
+    parts = [f"<h2>Evaluation of {html.escape(folds)}</h2>"]
+    for (evaluation, scaling), block in summary.groupby(["evaluation", "scaling"], sort=False):
+        table = block[["metric", "mean", "std", "median", "n"]]
+        parts.append(f"<h3>{html.escape(f'{evaluation}, scaling: {scaling}')}</h3>")
+        parts.append(table.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0))
+    return (
+        f'<!DOCTYPE html>\n<html><head><meta charset="utf-8"><title>{html.escape(folds)}</title>'
+        f"<style>{SUMMARY_STYLE}</style></head><body>\n" + "\n".join(parts) + "\n</body></html>\n"
+    )
 
 
 FUSION_COLUMNS = {
