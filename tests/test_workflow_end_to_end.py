@@ -45,6 +45,12 @@ def workdir(tmp_path_factory) -> Path:
     return root
 
 
+def write_config(path: Path, config: dict) -> None:
+    """``config`` as YAML in the order of its keys: Snakemake compares a rule's params in order,
+    so a section with its keys sorted would count as changed params."""
+    path.write_text(yaml.safe_dump(config, sort_keys=False))
+
+
 def scheduled_jobs(dry_run: subprocess.CompletedProcess) -> set[str]:
     """Rule names in the job-stats table of a dry run."""
     table = dry_run.stdout.split("Job stats:")[-1].split("Reasons:")[0]
@@ -132,7 +138,7 @@ def test_changed_evaluation_parameter_reruns_only_that_evaluation(workdir):
     config = yaml.safe_load((workdir / "config/config.yaml").read_text())
     config["evaluation"]["ct"]["n_points"] = 400
     changed = workdir / "config/changed.yaml"
-    changed.write_text(yaml.safe_dump(config))
+    write_config(changed, config)
     targets = ["results/fold_p3/eval.csv", "results/report/report.md"]
     dry = snakemake(workdir, *targets, "-n", "--configfile", str(changed))
     assert dry.returncode == 0, dry.stderr[-2000:]
@@ -171,7 +177,7 @@ def test_study_of_two_methods_trains_only_the_new_method_and_adds_a_third_alone(
     config = yaml.safe_load((workdir / "config/config.yaml").read_text())
     config["study"]["methods"].append("sfl")
     added = workdir / "config/added.yaml"
-    added.write_text(yaml.safe_dump(config))
+    write_config(added, config)
     dry = snakemake(workdir, "-n", "study", "--configfile", str(added))
     assert dry.returncode == 0, dry.stderr[-2000:]
     assert scheduled_jobs(dry) == jobs | {"study"}
@@ -183,7 +189,7 @@ def test_an_unknown_study_method_is_named_with_the_known_ones(workdir):
     config = yaml.safe_load((workdir / "config/config.yaml").read_text())
     config["study"]["methods"] = ["sfl+dcl", "monodepth"]
     wrong = workdir / "config/wrong.yaml"
-    wrong.write_text(yaml.safe_dump(config))
+    write_config(wrong, config)
     dry = snakemake(workdir, "-n", "study", "--configfile", str(wrong))
     assert dry.returncode != 0
     output = dry.stdout + dry.stderr

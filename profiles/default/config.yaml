@@ -1,4 +1,4 @@
-# Local runs: `snakemake` picks this profile up by itself (profiles/default).
+# Local runs: `snakemake` run from the repository root picks this profile up by itself (profiles/default).
 cores: 2
 printshellcmds: true
 rerun-incomplete: true
