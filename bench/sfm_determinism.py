@@ -28,7 +28,7 @@ import pandas as pd
 from sfm_overrides import add_set_option, sfm_overrides
 
 from endodepth.evaluation.sfm_reference import read_reference
-from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct
+from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct_frames
 from endodepth.training_data.undistortion import read_undistorted
 
 
@@ -61,7 +61,7 @@ def run(video: tuple, frames: int, options: SfmOptions, threads: int) -> dict:
     images, names, mask, K = video
     with tempfile.TemporaryDirectory(prefix="sfm-determinism-") as work:
         start, cpu_start = time.perf_counter(), time.process_time()
-        quality = reconstruct(
+        quality = reconstruct_frames(
             images,
             names[:frames],
             mask,

@@ -1,6 +1,6 @@
 """SfM settings on the embedded synthetic videos against their true camera paths.
 
-Runs :func:`endodepth.training_data.sfm.reconstruct` on the undistorted frames of finished
+Runs :func:`endodepth.training_data.sfm.reconstruct_frames` on the undistorted frames of finished
 videos (``<results>/videos/<video>/undistorted``) and prints one JSON row per video:
 registered fraction, models, camera path error after a similarity fit against the truth
 (``<results>/synthetic/<video>/truth``; % of the true path length), points, wall time. Used to
@@ -26,7 +26,7 @@ from sfm_overrides import add_set_option, sfm_overrides
 from endodepth.evaluation.sfm_reference import path_error_percent
 from endodepth.geometry import invert
 from endodepth.synthetic.truth import read_truth
-from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct
+from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct_frames
 from endodepth.training_data.undistortion import read_undistorted
 
 
@@ -45,7 +45,7 @@ def measure_video(results: Path, video: str, options: SfmOptions, threads: int) 
     truth = read_truth(results / "synthetic" / video / "truth")
     with tempfile.TemporaryDirectory(prefix="sfm-synthetic-") as work:
         start = time.perf_counter()
-        quality = reconstruct(
+        quality = reconstruct_frames(
             folder.images,
             folder.image_names(),
             folder.mask_path,
@@ -72,7 +72,7 @@ def measure_video(results: Path, video: str, options: SfmOptions, threads: int) 
         "problems": chosen["problems"],
         "extraction_s": float(chosen["extraction_s"]),
         "matching_s": float(chosen["matching_s"]),
-        "mapping_s": float(chosen["sfm_s"] - chosen["features_s"]),
+        "mapping_s": float(chosen["sfm_s"] - chosen["matching_s"]),
         "sfm_s": seconds,
     }
 

@@ -29,7 +29,7 @@ from training_data_quality import depth_error, flow_errors
 from endodepth.evaluation.sfm_reference import read_reference
 from endodepth.synthetic.truth import read_truth
 from endodepth.training_data.point_filter import PointFilterOptions, filter_points
-from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct
+from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct_frames
 from endodepth.training_data.sparse_data import SparseDataOptions, build_sparse_video
 from endodepth.training_data.undistortion import read_undistorted
 from endodepth.training_data.visibility import VisibilityOptions, smooth_segment_visibility
@@ -94,7 +94,7 @@ def angle_figures(model, points: pd.DataFrame, angle: float) -> dict:
 def real_rows(angles: list[float], threads: int) -> list[dict]:
     reference = read_reference(REAL)
     with tempfile.TemporaryDirectory(prefix="angle-real-") as work:
-        reconstruct(
+        reconstruct_frames(
             reference.folder,
             reference.image_names,
             reference.mask_path,

@@ -80,11 +80,14 @@ sfm:
   tracks_per_view: 150
   seed: 0
   deterministic: true
-  attempts: 3
+  retries: [{mapper: incremental}]
   min_registered_fraction: 0.95
   max_reprojection_error_px: 1.0
   min_mean_track_length: 4.0
+  min_frame_observations: 30
+  max_frame_error_px: 2.0
   max_step_ratio: 10.0
+  min_jump_shared_fraction: 0.25
   fail_registered_fraction: 0.5
   on_quality_failure: warn
   min_segment_frames: 10

@@ -5,13 +5,17 @@ import sqlite3
 import cv2
 import numpy as np
 import pandas as pd
+import pycolmap
 import pytest
 from PIL import Image
 from test_undistortion import LENS
 from training_data_scene import CAMERA, render_terrain
 
 from endodepth.camera import fov_mask
+from endodepth.evaluation.sfm_reference import path_error_percent as sfm_path_error
 from endodepth.geometry import invert, project, transform, umeyama
+from endodepth.synthetic.dataset import SyntheticOptions, synthesize_subject
+from endodepth.synthetic.truth import read_truth
 from endodepth.training_data.sfm import (
     SfmError,
     SfmModel,
@@ -25,11 +29,13 @@ from endodepth.training_data.sfm import (
     preference,
     quality_problems,
     read_model,
-    reconstruct,
+    reconstruct_frames,
     segment_rows,
 )
+from endodepth.training_data.sfm_checks import check_frames, piece
 from endodepth.training_data.sfm_figure import sfm_figure
 from endodepth.training_data.undistortion import read_undistorted, write_undistorted
+from endodepth.video import read_frames
 
 FRAMES = 24
 
@@ -40,13 +46,13 @@ def reconstruction(tmp_path_factory):
     video = render_terrain(FRAMES, seed=7)
     write_undistorted(root / "undistorted", enumerate(video.frames), LENS, fov_mask(CAMERA), 3)
     folder = read_undistorted(root / "undistorted")
-    quality = reconstruct_folder(folder, root / "sfm", SfmOptions(attempts=2), threads=2)
+    quality = reconstruct_folder(folder, root / "sfm", SfmOptions(), threads=2)
     return read_model(root / "sfm"), quality, video, folder
 
 
 def reconstruct_folder(folder, output, options: SfmOptions, threads: int = 1) -> pd.DataFrame:
-    """:func:`reconstruct` of every frame of an undistorted folder with its camera and mask."""
-    return reconstruct(
+    """Features and SfM of every frame of an undistorted folder with its camera and mask."""
+    return reconstruct_frames(
         folder.images,
         folder.image_names(),
         folder.mask_path,
@@ -133,9 +139,9 @@ def test_quality_checks_name_each_problem(reconstruction):
     bad = good | {"registered": 90, "registered_fraction": 0.9, "max_step_ratio": 80.0}
     bad |= {"mean_reprojection_error_feature_px": 1.6, "mean_track_length": 3.0}
     problems = quality_problems(bad, SfmOptions())
-    assert len(problems) == 4
+    assert len(problems) == 3  # a camera jump is the frame checks' to cut, not a model problem
     assert problems[0].startswith("registered 90/100 frames")
-    assert problems[-1].startswith("a camera jumps 80.0 times the median step")
+    assert problems[-1].startswith("mean track length 3.00")
 
 
 def test_unmatchable_video_fails_with_the_cause(tmp_path):
@@ -144,13 +150,13 @@ def test_unmatchable_video_fails_with_the_cause(tmp_path):
     write_undistorted(tmp_path / "u", enumerate(frames), LENS, fov_mask(CAMERA), 3)
     folder = read_undistorted(tmp_path / "u")
     with pytest.raises(SfmError, match=r"noise\.mp4: SfM registered 0 of 6 frames"):
-        reconstruct(
+        reconstruct_frames(
             folder.images,
             folder.image_names(),
             folder.mask_path,
             folder.camera().K,
             tmp_path / "sfm",
-            SfmOptions(attempts=1),
+            SfmOptions(retries=()),
             source="noise.mp4",
         )
     assert not (tmp_path / "sfm").exists()
@@ -199,27 +205,29 @@ def test_contrast_normalisation_on_two_threads_writes_the_same_frames(tmp_path):
 
 def test_on_quality_failure_warns_or_stops_with_the_reason(reconstruction, tmp_path, caplog):
     _, _, _, folder = reconstruction
-    strict = {"attempts": 1, "min_mean_track_length": 1000.0}
+    strict = {"retries": (), "min_mean_track_length": 1000.0}
     arguments = (folder.images, folder.image_names(), folder.mask_path, folder.camera().K)
     with pytest.raises(SfmError, match=r"fails the quality checks: mean track length"):
-        reconstruct(*arguments, tmp_path / "stop", SfmOptions(**strict, on_quality_failure="stop"))
+        reconstruct_frames(
+            *arguments, tmp_path / "stop", SfmOptions(**strict, on_quality_failure="stop")
+        )
     assert not (tmp_path / "stop").exists()
-    quality = reconstruct(*arguments, tmp_path / "warn", SfmOptions(**strict), source="v")
+    quality = reconstruct_frames(*arguments, tmp_path / "warn", SfmOptions(**strict), source="v")
     chosen = quality[quality["chosen"]].iloc[0]
     assert chosen["problems"].startswith("mean track length")
-    assert "v: the best of 1 SfM models" in caplog.text
+    assert "v: the best of 1 checked SfM models" in caplog.text
     assert len(read_model(tmp_path / "warn").frame_index) == FRAMES
     with pytest.raises(ValueError, match="on_quality_failure"):
         SfmOptions(on_quality_failure="ignore")
 
 
-def test_quality_table_has_a_row_per_model_and_the_times(reconstruction):
+def test_quality_table_has_a_row_per_piece_and_the_times(reconstruction):
     _, quality, _, _ = reconstruction
-    assert (quality.groupby("attempt").size() == quality.groupby("attempt")["models"].first()).all()
-    assert quality["chosen"].sum() == 1
-    assert (quality["sfm_s"] >= quality["features_s"] + quality["mapping_s"] - 1e-9).all()
-    split = quality["extraction_s"] + quality["matching_s"]
-    assert np.allclose(split, quality["features_s"]) and (quality["matching_s"] > 0).all()
+    assert list(quality["attempt"]) == [0] and list(quality["piece"]) == [0]  # passed: no retry
+    assert quality["chosen"].sum() == 1 and quality["dropped_frames"].item() == 0
+    assert quality["model_registered"].item() == quality["registered"].item() == FRAMES
+    assert (quality["sfm_s"] >= quality["matching_s"] + quality["mapping_s"] - 1e-9).all()
+    assert (quality["matching_s"] > 0).all() and (quality["extraction_s"] > 0).all()
 
 
 def test_figure_is_a_png_with_the_frames(reconstruction, tmp_path):
@@ -236,9 +244,7 @@ def test_incremental_mapper_registers_the_video_with_the_fixed_camera(reconstruc
     """``mapper: incremental`` (COLMAP's, the default being the global one that the fixture
     ran) on the same frames: every frame, K unchanged, path within 1 % of the true path."""
     _, _, video, folder = reconstruction
-    quality = reconstruct_folder(
-        folder, tmp_path / "sfm", SfmOptions(mapper="incremental", attempts=1)
-    )
+    quality = reconstruct_folder(folder, tmp_path / "sfm", SfmOptions(mapper="incremental"))
     model = read_model(tmp_path / "sfm")
     assert quality[quality["chosen"]].iloc[0]["registered"] == FRAMES
     np.testing.assert_allclose(model.K, CAMERA.K, atol=1e-9)
@@ -272,7 +278,7 @@ def split_reconstruction(tmp_path_factory):
     frames = np.concatenate([first.frames[:12], second.frames[12:]])
     write_undistorted(root / "undistorted", enumerate(frames), LENS, fov_mask(CAMERA), 3)
     folder = read_undistorted(root / "undistorted")
-    quality = reconstruct_folder(folder, root / "sfm", SfmOptions(attempts=1))
+    quality = reconstruct_folder(folder, root / "sfm", SfmOptions(retries=()))
     return read_model(root / "sfm"), quality, first, root / "sfm"
 
 
@@ -318,17 +324,18 @@ def test_joined_segments_reproject_onto_their_keypoints(split_reconstruction):
 def test_segments_are_the_chosen_attempts_models_by_size_then_first_frame():
     table = pd.DataFrame(
         {
-            "attempt": [0, 0, 1, 1, 1, 1],
-            "model": [0, 1, 0, 1, 2, 3],
-            "registered": [60, 30, 50, 9, 20, 25],
-            "first_frame": [0, 60, 40, 0, 90, 10],
-            "chosen": [False, False, True, False, False, False],
+            "attempt": [0, 0, 1, 1, 1, 1, 1],
+            "model": [0, 1, 0, 1, 2, 3, 3],
+            "piece": [0, 0, 0, 0, 0, 0, -1],
+            "registered": [60, 30, 50, 9, 20, 25, 40],
+            "first_frame": [0, 60, 40, 0, 90, 10, 100],
+            "chosen": [False, False, True, False, False, False, False],
         }
     )
-    np.testing.assert_array_equal(segment_rows(table, 10), [-1, -1, 0, -1, 2, 1])
-    np.testing.assert_array_equal(segment_rows(table, 100), [-1, -1, 0, -1, -1, -1])
+    np.testing.assert_array_equal(segment_rows(table, 10), [-1, -1, 0, -1, 2, 1, -1])
+    np.testing.assert_array_equal(segment_rows(table, 100), [-1, -1, 0, -1, -1, -1, -1])
     none = table.assign(chosen=False)
-    np.testing.assert_array_equal(segment_rows(none, 10), [-1] * 6)
+    np.testing.assert_array_equal(segment_rows(none, 10), [-1] * 7)
 
 
 def test_the_failure_bar_counts_the_frames_of_every_segment(split_reconstruction):
@@ -360,3 +367,74 @@ def test_quadratic_overlap_replaces_the_linear_neighbours(
     _extract(database, folder.images, folder.image_names(), folder.mask_path, K, options, 1)
     _match(database, options, 1)
     assert matched_distances(database) == distances
+
+
+@pytest.fixture(scope="module")
+def shuffled_tail(tmp_path_factory):
+    """A small synthetic cavity video (frames 8-39 of a rendered 48) whose tail is spliced from
+    before its start, shuffled (frames 3, 0, 6, 1, 5, 2, 7, 4): the tail is registered near
+    the start, far from the frame before it, and shares little with that frame."""
+    root = tmp_path_factory.mktemp("shuffled")
+    options = SyntheticOptions(frames=48, width=240, height=216, calibration_frames=8)
+    synthesize_subject("splice", options, root / "subject")
+    truth = read_truth(root / "subject/truth")
+    order = [*range(8, 40), 3, 0, 6, 1, 5, 2, 7, 4]
+    frames = read_frames(root / "subject/video.mp4")[order]
+    write_undistorted(root / "u", enumerate(frames), truth.camera, fov_mask(truth.camera), 3)
+    folder = read_undistorted(root / "u")
+    sfm = SfmOptions(retries=(), first_octave=0)
+    quality = reconstruct_folder(folder, root / "sfm", sfm)
+    return read_model(root / "sfm"), quality, truth.cam_from_world[order]
+
+
+def test_a_spliced_shuffled_tail_is_cut_off_by_the_jump_check(shuffled_tail):
+    model, quality, cam_from_world = shuffled_tail
+    chosen = quality[quality["chosen"]].iloc[0]
+    assert chosen["model_registered"] == 40  # the mapper registered the tail ...
+    np.testing.assert_array_equal(model.frame_index, np.arange(32))  # ... the checks took it out
+    assert chosen["dropped_frames"] == 8 and chosen["registered"] == 32
+    assert "cut before 32: the camera jumps" in chosen["dropped"]
+    assert "32-39: in a piece of 8 frames between cuts (< 10)" in chosen["dropped"]
+    true_centres = invert(cam_from_world[:32])[:, :3, 3]
+    centres = invert(model.cam_from_world)[:, :3, 3]
+    assert sfm_path_error(centres, true_centres) < 1.0
+
+
+def test_fast_motion_is_not_cut(tmp_path):
+    """After frame 11 the video takes every third rendered frame: steps three times the
+    median, jumps for a step limit of 2.5, but the frames on either side share their points."""
+    video = render_terrain(36, seed=7)
+    order = [*range(12), *range(12, 36, 3)]
+    write_undistorted(tmp_path / "u", enumerate(video.frames[order]), LENS, fov_mask(CAMERA), 3)
+    folder = read_undistorted(tmp_path / "u")
+    options = SfmOptions(retries=(), max_step_ratio=2.5)
+    quality = reconstruct_folder(folder, tmp_path / "sfm", options)
+    checks = check_frames(pycolmap.Reconstruction(tmp_path / "sfm"), 1.0, 30, 2.0, 2.5, 0.1, 10)
+    jumps = checks.frames[checks.frames["step_ratio"] > 2.5]
+    assert len(jumps) >= 4 and (jumps["shared_fraction"] > 0.3).all()
+    assert (
+        quality["dropped_frames"].sum() == 0 and len(read_model(tmp_path / "sfm").frame_index) == 20
+    )
+
+
+def test_frames_with_few_observations_or_a_high_error_leave_the_model(reconstruction):
+    _, _, _, folder = reconstruction
+    raw = pycolmap.Reconstruction(folder.images.parent.parent / "sfm")
+    observations = check_frames(raw, 1.0, 0, 2.0, 10.0, 0.1, 2).frames["observations"]
+    limit = int(observations.iloc[10]) + 1  # frame 10 observes fewer than that
+    checks = check_frames(raw, 1.0, limit, 100.0, 10.0, 0.1, 2)
+    few = checks.frames[checks.frames["observations"] < limit]
+    assert (few["piece"] == -1).all() and few["reason"].str.contains("inlier observations").all()
+    assert 10 in set(few["frame"])
+    bad = pycolmap.Reconstruction(raw)
+    image = next(bad.image(i) for i in bad.reg_image_ids() if bad.image(i).name == "000005.png")
+    pose = image.cam_from_world()
+    nudged = pycolmap.Rigid3d(pose.rotation, pose.translation + np.array([0.3, 0.0, 0.0]))
+    bad.frame(image.frame_id).set_cam_from_world(image.camera_id, nudged)
+    checks = check_frames(bad, 1.0, 0, 2.0, 10.0, 0.1, 2)
+    row = checks.frames.set_index("frame").loc[5]
+    assert row["piece"] == -1 and row["reason"].startswith("reprojection error")
+    assert (checks.frames.set_index("frame").drop(index=5)["reason"] == "").all()
+    kept = piece(bad, checks.pieces[0])
+    assert "000005.png" not in {kept.image(i).name for i in kept.reg_image_ids()}
+    assert min(len(p.track.elements) for p in kept.points3D.values()) >= 2

@@ -6,7 +6,7 @@ from test_undistortion import LENS
 from training_data_scene import CAMERA, render_terrain
 
 from endodepth.camera import fov_mask
-from endodepth.training_data.sfm import SfmModel, SfmOptions, read_model, reconstruct
+from endodepth.training_data.sfm import SfmModel, SfmOptions, read_model, reconstruct_frames
 from endodepth.training_data.undistortion import read_undistorted, write_undistorted
 
 
@@ -19,7 +19,7 @@ def frames(tmp_path_factory):
 
 
 def deterministic_model(frames, output, threads: int) -> SfmModel:
-    reconstruct(
+    reconstruct_frames(
         frames.images,
         frames.image_names(),
         frames.mask_path,

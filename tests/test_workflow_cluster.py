@@ -72,7 +72,7 @@ def slurm_states(job_ids: list[str]) -> dict[str, str]:
     return dict(line.split("|")[:2] for line in result.stdout.split())
 
 
-WALL_TIMES = ["extraction_s", "matching_s", "features_s", "mapping_s", "sfm_s"]
+WALL_TIMES = ["matching_s", "mapping_s", "sfm_s"]
 """The columns of ``sfm_quality.tsv`` that hold the clock's seconds, which differ run to run."""
 
 

@@ -17,10 +17,11 @@ import yaml
 from training_data_scene import render_checkerboard, render_terrain
 from workflow_runner import REPOSITORY, snakemake
 
+from endodepth.synthetic.dataset import SyntheticOptions, synthesize_subject
 from endodepth.training_data.sparse_video import load_sparse_video
-from endodepth.video import write_video
+from endodepth.video import read_frames, write_video
 
-STAGES = ["undistort", "sfm", "filter_points", "smooth_visibility", "sparse_data"]
+STAGES = ["undistort", "sfm_features", "sfm", "filter_points", "smooth_visibility", "sparse_data"]
 SHEET_HEADER = "video\tpatient\tcamera\tvideo_file\tstart\tend\n"
 CAMERAS = [
     "camera\tcalibration\tboard_columns\tboard_rows\tsquare_mm\tintrinsics\tfov_mask",
@@ -28,6 +29,7 @@ CAMERAS = [
     "cam2\tdata/blank.mp4\t9\t6\t2.0\t\t",
     "negative\t\t\t\t\tdata/negative.yaml\t",
     "badmask\tdata/calib.mp4\t9\t6\t2.0\t\tdata/small_mask.png",
+    "cavity\tdata/cavity/calibration.mp4\t9\t6\t2.0\t\t",
 ]
 
 FIGURE_AND_STATS = ["sparse_stats.tsv", "sfm_figure.png"]
@@ -61,17 +63,46 @@ def workdir(tmp_path_factory) -> Path:
     negative = {"width": 240, "height": 200, "fx": -150.0, "fy": 151.0, "cx": 121.3, "cy": 98.6}
     (root / "data/negative.yaml").write_text(yaml.safe_dump(negative | {"distortion": [0] * 5}))
     cv2.imwrite(str(root / "data/small_mask.png"), np.full((100, 120), 255, np.uint8))
+    write_spliced_cavity(root / "data")
     (root / "config/cameras.tsv").write_text("\n".join(CAMERAS) + "\n")
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
     config |= {"videos": "config/videos.tsv", "folds": {"test": ["p1"], "validation": ["p2"]}}
     config["calibration"]["min_views"] = 6
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
     rows = ["v1\tp1\tcam1\tdata/v1.mp4\t\t", "v2\tp2\tcam1\tdata/v2.mp4\t\t"]
-    write_sheet(root, [*rows, "split\tp1\tcam1\tdata/split.mp4\t\t"])
-    targets = [f"results/videos/{v}/{f}" for v in ["v1", "split"] for f in FIGURE_AND_STATS]
+    rows += ["split\tp1\tcam1\tdata/split.mp4\t\t", "spliced\tp3\tcavity\tdata/spliced.mp4\t\t"]
+    write_sheet(root, rows)
+    videos = ["v1", "split", "spliced"]
+    targets = [f"results/videos/{v}/{f}" for v in videos for f in FIGURE_AND_STATS]
     result = snakemake(root, *targets)
     assert result.returncode == 0, result.stderr[-3000:]
     return root
+
+
+def write_spliced_cavity(data: Path) -> None:
+    """``spliced.mp4``: frames 8-39 of a small synthetic cavity video, then a tail spliced from
+    before its start, shuffled (frames 3, 0, 6, 1, 5, 2, 7, 4); its camera's calibration video
+    is ``cavity/calibration.mp4``."""
+    options = SyntheticOptions(frames=48, width=240, height=216, calibration_frames=24)
+    synthesize_subject("splice", options, data / "cavity")
+    frames = read_frames(data / "cavity/video.mp4")
+    write_video(data / "spliced.mp4", frames[[*range(8, 40), 3, 0, 6, 1, 5, 2, 7, 4]], 10)
+
+
+def test_a_spliced_tail_leaves_the_training_data_and_the_rest_stays(workdir):
+    """SfM registers the spliced tail (next to the frames it shows, far from frame 31); the
+    jump check cuts it off, so the sparse data hold frames 0-31 and nothing of the tail."""
+    video = workdir / "results/videos/spliced"
+    quality = pd.read_csv(video / "sfm_quality.tsv", sep="\t", keep_default_na=False)
+    chosen = quality[quality["chosen"]].iloc[0]
+    assert chosen["model_registered"] == 40 and chosen["dropped_frames"] == 8
+    assert "cut before 32: the camera jumps" in chosen["dropped"]
+    sparse = load_sparse_video(video / "sparse")
+    np.testing.assert_array_equal(sparse.frame_index, np.arange(32))
+    points = pd.read_parquet(video / "points.parquet")
+    visibility = pd.read_parquet(video / "visibility.parquet")
+    assert visibility["frame"].max() == 31 and points["inlier"].sum() > 100
+    assert "frames taken out" in (workdir / "logs/sfm/spliced.log").read_text()
 
 
 def test_outputs_logs_and_benchmarks(workdir):

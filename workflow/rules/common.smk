@@ -258,6 +258,17 @@ def undistort_section(wildcards):
     return config["undistort"] | {"processing_width": width}
 
 
+CAMERA_SFM_KEYS = ["first_octave", "clahe_clip_limit", "max_image_size", "peak_threshold"]
+"""SfM options a camera sheet row may set for that camera's videos."""
+
+
+def sfm_section(wildcards):
+    """Config ``sfm`` with the camera's own values of CAMERA_SFM_KEYS where its row sets them."""
+    row = cameras.loc[video_row(wildcards)["camera"]]
+    own = {key: row[key] for key in CAMERA_SFM_KEYS if key in row and row[key] is not None}
+    return config["sfm"] | own
+
+
 def video_segment(wildcards):
     """The video's segment: source indices start (inclusive), end (exclusive or None), stride."""
     row = video_row(wildcards)

@@ -1,10 +1,34 @@
-# COLMAP structure from motion of each undistorted video, through pycolmap. One thread in the
-# deterministic mode (sfm.deterministic, the default): COLMAP varies from run to run on more.
+# COLMAP structure from motion of each undistorted video, through pycolmap, in two jobs:
+# features (SIFT, on every thread: the same features on any number) and matching, mapping and
+# the frame checks (one thread in the deterministic mode, sfm.deterministic, the default:
+# COLMAP varies from run to run on more). The features database is a temporary file.
+
+
+rule sfm_features:
+    input:
+        "results/videos/{video}/undistorted",
+    output:
+        temp("results/videos/{video}/sfm_features.db"),
+    log:
+        "logs/sfm_features/{video}.log",
+    benchmark:
+        "benchmarks/sfm_features/{video}.tsv"
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=60,
+    params:
+        sfm=sfm_section,
+    script:
+        "../scripts/sfm_features.py"
 
 
 rule sfm:
     input:
-        "results/videos/{video}/undistorted",
+        undistorted="results/videos/{video}/undistorted",
+        features="results/videos/{video}/sfm_features.db",
     output:
         model=directory("results/videos/{video}/sfm"),
         quality="results/videos/{video}/sfm_quality.tsv",
@@ -19,7 +43,7 @@ rule sfm:
         mem_mb=4000,
         runtime=60,
     params:
-        sfm=config["sfm"],
+        sfm=sfm_section,
     script:
         "../scripts/sfm.py"
 

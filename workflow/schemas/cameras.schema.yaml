@@ -40,3 +40,19 @@ properties:
     type: integer
     minimum: 16
     description: Optional width (pixels) this camera's frames are resized to before undistortion, the height scaled alike (fx' = fx s, cx' = (cx + 0.5) s - 0.5); SfM, the training data and inference work at this size. Empty takes the config's undistort.processing_width (null there, as recorded).
+  first_octave:
+    type: integer
+    minimum: -1
+    description: Optional SfM option of this camera's videos (empty takes the config's sfm.first_octave); -1 runs SIFT on the doubled image, which finds the many small features of real mucosa, 0 on the image as it is.
+  clahe_clip_limit:
+    type: number
+    minimum: 0
+    description: Optional SfM option of this camera's videos (empty takes the config's sfm.clahe_clip_limit); contrast normalisation before SIFT, 0 for none.
+  max_image_size:
+    type: integer
+    minimum: 64
+    description: Optional SfM option of this camera's videos (empty takes the config's sfm.max_image_size); SIFT runs on frames downscaled to this longer side.
+  peak_threshold:
+    type: number
+    exclusiveMinimum: 0
+    description: Optional SfM option of this camera's videos (empty takes the config's sfm.peak_threshold); SIFT's contrast threshold.

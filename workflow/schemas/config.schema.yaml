@@ -195,6 +195,8 @@ properties:
           type: object
           additionalProperties: false
           properties:
+            frames: {type: integer, minimum: 24}
+            mean_step_mm: {type: number, exclusiveMinimum: 0}
             width: {type: integer, minimum: 64}
             height: {type: integer, minimum: 64}
             anatomy: {type: string, enum: [sinus, colon]}
@@ -342,16 +344,24 @@ properties:
         type: integer
         minimum: 0
         default: 0
-        description: Mapper random seed of the first attempt; attempt i uses seed + i.
+        description: Random seed of matching's verification and of mapping.
       deterministic:
         type: boolean
         default: true
         description: Run feature extraction, matching and mapping on one thread so that the same video always gives the same model (with more threads COLMAP's results vary from run to run); false uses the rule's threads (see bench/sfm_determinism.py for the price).
-      attempts:
-        type: integer
-        minimum: 1
-        default: 3
-        description: Most mapping attempts while the model fails the quality checks below.
+      retries:
+        type: array
+        default: [{mapper: incremental}]
+        description: Mapping attempts after the first, in order, while the checked model fails the quality checks below; each sets some of mapper, tracks_per_view, min_num_matches, seed and maps the same matches again. In the deterministic mode a retry with the same mapping options as an earlier attempt is left out (it would give the same model); empty for no retry.
+        items:
+          type: object
+          additionalProperties: false
+          minProperties: 1
+          properties:
+            mapper: {type: string, enum: [incremental, global]}
+            tracks_per_view: {type: [integer, "null"], minimum: 1}
+            min_num_matches: {type: integer, minimum: 1}
+            seed: {type: integer, minimum: 0}
       min_registered_fraction:
         type: number
         minimum: 0
@@ -368,11 +378,27 @@ properties:
         minimum: 0
         default: 4.0
         description: Quality check, shortest mean track length (observations per point).
+      min_frame_observations:
+        type: integer
+        minimum: 0
+        default: 30
+        description: Frame check, a registered frame observing fewer 3D points leaves the model (COLMAP registers a frame from 30 inliers).
+      max_frame_error_px:
+        type: number
+        exclusiveMinimum: 0
+        default: 2.0
+        description: Frame check, a registered frame whose observations reproject with a larger mean error (pixels of the image SIFT ran on) leaves the model.
       max_step_ratio:
         type: number
         exclusiveMinimum: 1
         default: 10.0
-        description: Quality check, longest camera step between consecutive registered frames over the median step (a mis-registered frame jumps).
+        description: Frame check, a camera step between consecutive registered frames longer than this times the median step is a jump; the model is cut there unless the frames on either side share min_jump_shared_fraction of their points (fast motion).
+      min_jump_shared_fraction:
+        type: number
+        minimum: 0
+        maximum: 1
+        default: 0.25
+        description: Frame check, the two frames around a jump must observe at least this fraction of the points of the one that observes fewer in common for the jump to count as motion (consecutive frames of a good model share two thirds or more); with fewer the model is cut at the jump.
       fail_registered_fraction:
         type: number
         minimum: 0
@@ -388,7 +414,7 @@ properties:
         type: integer
         minimum: 2
         default: 10
-        description: When COLMAP splits the video into several models, each other model of the chosen model's attempt with at least this many registered frames is kept as an SfM segment (its own world frame and scale; training pairs stay within a segment). Set it above the video's length to keep the chosen model only.
+        description: A piece of a model (the frames between the model's cuts, or a whole model when COLMAP splits the video into several) with at least this many frames that pass the frame checks is kept as an SfM segment (its own world frame and scale; training pairs stay within a segment); shorter pieces are dropped. Set it above the video's length to keep the chosen piece only.
   filter_points:
     type: object
     additionalProperties: false

@@ -29,7 +29,7 @@ import yaml
 
 from endodepth.geometry import invert, umeyama
 from endodepth.training_data.point_filter import PointFilterOptions, filter_points
-from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct
+from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct_frames
 
 __all__ = ["ReferenceSfm", "measure_sfm", "path_error_percent", "read_reference", "resize_frames"]
 
@@ -140,7 +140,7 @@ def measure_sfm(
     """
     with tempfile.TemporaryDirectory(prefix="sfm-reference-") as work:
         start = time.perf_counter()
-        quality = reconstruct(
+        quality = reconstruct_frames(
             reference.folder,
             reference.image_names,
             reference.mask_path,
@@ -179,4 +179,5 @@ def measure_sfm(
         "extraction_s": float(chosen["extraction_s"]),
         "matching_s": float(chosen["matching_s"]),
         "mapping_s": float(quality.groupby("attempt")["mapping_s"].first().sum()),
+        "dropped_frames": int(chosen["dropped_frames"]),
     }

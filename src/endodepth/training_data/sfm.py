@@ -8,20 +8,28 @@ camera fixed to the calibration (no refinement of focal length, principal point 
 parameters). COLMAP puts pixel centres at +0.5, the library at 0 (OpenCV): the conversion happens
 only here, in :func:`colmap_camera_params` and :func:`read_model`.
 
-Monocular forward motion occasionally drifts in scale. A drifted model shows as a higher mean
-reprojection error, shorter tracks or fewer registered frames, so each model is checked against
-GT-free limits (:func:`quality_problems`) and mapping is retried with another seed, a bounded
-number of times. Every model of every attempt is a candidate; the best by the checks
-(:func:`preference`: passing first, then frames, track length, error) is kept, and when even that
-one fails the checks the job stops or goes on with the problems in the quality table
-(``on_quality_failure``).
+Two steps, two rules: :func:`extract_features` writes the SIFT features of the frames into a
+COLMAP database (rule ``sfm_features``, on every thread), :func:`reconstruct` matches and maps
+them and checks the result (rule ``sfm``); :func:`reconstruct_frames` runs both.
 
-Segments: texture-poor or fast passages split a video into several models. The other models of
-the chosen model's attempt that register at least ``min_segment_frames`` frames are kept as
-*SfM segments* (the authors trained on segments too). The chosen model is segment 0, in the
-output folder itself; segment ``s`` is in ``segments/<s>/`` under it, numbered by first frame.
-Each segment has its own world frame and scale; :func:`read_model` reads them all into one
-:class:`SfmModel` whose ``segment`` array says which frame belongs to which.
+Checks that change what goes on: every frame of every model is checked
+(:mod:`endodepth.training_data.sfm_checks`): a frame with too few inlier observations or a high
+reprojection error leaves the model, and the model is cut where the camera jumps without the
+frames on either side sharing their points; each piece of at least ``min_segment_frames``
+frames is a candidate, and only checked frames are written. Each candidate is then checked
+against GT-free limits (:func:`quality_problems`: registered fraction, reprojection error,
+track length). While the best candidate fails them, mapping is retried with each of
+``retries`` (another mapper or other mapping options on the same matches; a retry that would
+repeat an earlier attempt is left out in the deterministic mode). The best candidate by
+:func:`preference` is kept, and when even that one fails the checks the job stops or goes on
+with the problems in the quality table (``on_quality_failure``).
+
+Segments: texture-poor or fast passages split a video into several models, and a cut splits a
+model. The other pieces of the chosen piece's attempt are kept as *SfM segments* (the authors
+trained on segments too). The chosen piece is segment 0, in the output folder itself; segment
+``s`` is in ``segments/<s>/`` under it, numbered by first frame. Each segment has its own world
+frame and scale; :func:`read_model` reads them all into one :class:`SfmModel` whose ``segment``
+array says which frame belongs to which.
 
 Reproducibility (``deterministic``, the default): COLMAP gives the same model for the same frames
 only on one thread. With more, feature extraction numbers the images in the order the threads
@@ -37,10 +45,9 @@ from __future__ import annotations
 
 import logging
 import shutil
-import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar
 
@@ -54,7 +61,8 @@ from PIL import Image
 
 from endodepth.geometry import make_pose
 from endodepth.options import StageOptions
-from endodepth.training_data.undistortion import frame_from_name
+from endodepth.training_data.sfm_checks import check_frames, dropped_summary, piece
+from endodepth.training_data.undistortion import frame_from_name, read_mask
 
 __all__ = [
     "COLMAP_PIXEL_OFFSET",
@@ -62,8 +70,11 @@ __all__ = [
     "SfmModel",
     "SfmOptions",
     "QUALITY_FAILURE_ACTIONS",
+    "RETRY_KEYS",
+    "attempt_plan",
     "check_chosen",
     "colmap_camera_params",
+    "extract_features",
     "feature_mask",
     "feature_scale",
     "model_quality",
@@ -72,6 +83,7 @@ __all__ = [
     "quality_problems",
     "read_model",
     "reconstruct",
+    "reconstruct_frames",
     "segment_rows",
 ]
 
@@ -84,6 +96,10 @@ COLMAP_PIXEL_OFFSET = 0.5
 MAPPERS = ("incremental", "global")
 """``mapper``: COLMAP's incremental mapper, or the global one (GLOMAP: rotation averaging and
 global positioning, then bundle adjustment)."""
+
+RETRY_KEYS = ("mapper", "tracks_per_view", "min_num_matches", "seed")
+"""The options a retry (``sfm.retries``) may change: those of mapping, which runs again on the
+same matches."""
 
 QUALITY_FAILURE_ACTIONS = ("warn", "stop")
 """``on_quality_failure``: go on with the problems in the quality table, or stop the job."""
@@ -112,11 +128,14 @@ class SfmOptions(StageOptions):
     mask_margin_px: int = 5
     seed: int = 0
     deterministic: bool = True
-    attempts: int = 3
+    retries: tuple[dict, ...] = ({"mapper": "incremental"},)
     min_registered_fraction: float = 0.95
     max_reprojection_error_px: float = 1.0
     min_mean_track_length: float = 4.0
+    min_frame_observations: int = 30
+    max_frame_error_px: float = 2.0
     max_step_ratio: float = 10.0
+    min_jump_shared_fraction: float = 0.25
     fail_registered_fraction: float = 0.5
     on_quality_failure: str = "warn"
     min_segment_frames: int = 10
@@ -124,6 +143,17 @@ class SfmOptions(StageOptions):
     def __post_init__(self) -> None:
         if self.mapper not in MAPPERS:
             raise ValueError(f"sfm.mapper is {self.mapper!r}; use one of {list(MAPPERS)}")
+        for retry in self.retries:
+            unknown = sorted(set(retry) - set(RETRY_KEYS))
+            if unknown:
+                raise ValueError(
+                    f"sfm.retries: {unknown} cannot change in a retry; a retry sets "
+                    f"{list(RETRY_KEYS)}"
+                )
+            if retry.get("mapper", self.mapper) not in MAPPERS:
+                raise ValueError(
+                    f"sfm.retries: mapper {retry['mapper']!r}; use one of {list(MAPPERS)}"
+                )
         if self.on_quality_failure not in QUALITY_FAILURE_ACTIONS:
             raise ValueError(
                 f"sfm.on_quality_failure is {self.on_quality_failure!r}; use one of "
@@ -192,7 +222,7 @@ def feature_mask(mask_path: Path, margin_px: int, output_path: Path) -> None:
     """
     from scipy.ndimage import binary_erosion
 
-    valid = np.asarray(Image.open(mask_path).convert("L")) > 127
+    valid = read_mask(mask_path)
     if margin_px > 0:
         disc = np.hypot(*np.mgrid[-margin_px : margin_px + 1, -margin_px : margin_px + 1])
         valid = binary_erosion(valid, structure=disc <= margin_px, border_value=0)
@@ -333,24 +363,18 @@ def _global_mapping_options(options: SfmOptions, seed: int, threads: int):
     return mapping
 
 
-def _map(
-    database: Path, image_folder: Path, work: Path, options: SfmOptions, seed: int, threads: int
-):
+def _map(database: Path, image_folder: Path, work: Path, options: SfmOptions, threads: int):
     """The models of one mapping attempt: COLMAP's incremental mapper or GLOMAP's global one."""
+    work.mkdir(parents=True, exist_ok=True)
     if options.mapper == "global":
-        return pycolmap.global_mapping(
-            database, image_folder, work, options=_global_mapping_options(options, seed, threads)
-        )
-    return pycolmap.incremental_mapping(
-        database, image_folder, work, options=_mapping_options(options, seed, threads)
-    )
+        mapping = _global_mapping_options(options, options.seed, threads)
+        return pycolmap.global_mapping(database, image_folder, work, options=mapping)
+    mapping = _mapping_options(options, options.seed, threads)
+    return pycolmap.incremental_mapping(database, image_folder, work, options=mapping)
 
 
 def max_step_ratio(reconstruction: pycolmap.Reconstruction) -> float:
-    """Longest camera step between consecutive registered frames over the median step.
-
-    A mis-registered frame shows as a jump of the camera far beyond the smooth motion of a video.
-    """
+    """Longest camera step between consecutive registered frames over the median step."""
     images = sorted(
         (reconstruction.image(i) for i in reconstruction.reg_image_ids()),
         key=lambda image: frame_from_name(image.name),
@@ -393,7 +417,9 @@ def model_quality(reconstruction: pycolmap.Reconstruction, frames: int, scale: f
 
 
 def quality_problems(quality: dict, options: SfmOptions) -> list[str]:
-    """Reasons a model looks bad (empty when it passes the GT-free checks)."""
+    """Reasons a checked model looks bad (empty when it passes the GT-free checks). Camera jumps
+    are not among them: :func:`endodepth.training_data.sfm_checks.check_frames` cuts the model
+    at every jump that is not motion."""
     problems = []
     if quality["registered_fraction"] < options.min_registered_fraction:
         problems.append(
@@ -410,11 +436,6 @@ def quality_problems(quality: dict, options: SfmOptions) -> list[str]:
             f"mean track length {quality['mean_track_length']:.2f} "
             f"(< {options.min_mean_track_length})"
         )
-    if quality["max_step_ratio"] > options.max_step_ratio:
-        problems.append(
-            f"a camera jumps {quality['max_step_ratio']:.1f} times the median step "
-            f"(> {options.max_step_ratio})"
-        )
     return problems
 
 
@@ -429,7 +450,131 @@ def preference(quality: dict) -> tuple:
     )
 
 
+def attempt_plan(options: SfmOptions) -> list[SfmOptions]:
+    """The mapping attempts, in order: ``options`` itself, then each of ``options.retries`` laid
+    over it. In the deterministic mode an attempt that would repeat an earlier one (the same
+    mapping options) is left out, since it would give the same model."""
+    plan = [options]
+    for retry in options.retries:
+        attempt = replace(options, **retry)
+        if not (
+            options.deterministic and any(_mapping_key(attempt) == _mapping_key(p) for p in plan)
+        ):
+            plan.append(attempt)
+    return plan
+
+
+def _mapping_key(options: SfmOptions) -> tuple:
+    return tuple(getattr(options, key) for key in RETRY_KEYS)
+
+
+def extract_features(
+    image_folder: str | Path,
+    image_names: list[str],
+    mask_path: str | Path,
+    K: np.ndarray,
+    database: str | Path,
+    options: SfmOptions = SfmOptions(),
+    threads: int = 1,
+) -> None:
+    """SIFT features of the undistorted frames ``image_names`` of ``image_folder`` into a new
+    COLMAP database ``database`` (rule ``sfm_features``).
+
+    ``K: (3, 3)`` is the fixed pinhole camera (OpenCV pixels) of the frames as they are,
+    ``mask_path`` the field-of-view mask (255 = valid), eroded by ``mask_margin_px`` for the
+    features (:func:`feature_mask`). Features are found on frames downscaled to
+    ``max_image_size`` (COLMAP scales the keypoints back) after CLAHE when ``clahe_clip_limit``
+    > 0, on ``threads`` threads: the images are imported in frame order first, so the features
+    are the same on any number of threads. Written in a work folder beside ``database`` and
+    renamed when complete.
+    """
+    database = Path(database)
+    if database.exists():
+        raise FileExistsError(f"{database} exists already; remove it to extract again")
+    work = database.with_name(database.name + ".work")
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    try:
+        mask = work / "feature_mask.png"
+        feature_mask(Path(mask_path), options.mask_margin_px, mask)
+        feature_folder = Path(image_folder)
+        if options.clahe_clip_limit > 0:
+            feature_folder = work / "clahe"
+            normalise_contrast(
+                Path(image_folder), image_names, options.clahe_clip_limit, feature_folder, threads
+            )
+        _extract(work / "database.db", feature_folder, image_names, mask, K, options, threads)
+        (work / "database.db").rename(database)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def reconstruct(
+    database: str | Path,
+    image_folder: str | Path,
+    image_names: list[str],
+    output_folder: str | Path,
+    options: SfmOptions = SfmOptions(),
+    threads: int = 1,
+    source: str = "video",
+) -> pd.DataFrame:
+    """Match the features of ``database`` (:func:`extract_features`; a copy is matched), map
+    them, check every model's frames and write the checked model (rule ``sfm``).
+
+    The attempts of :func:`attempt_plan` map one after the other until one gives a model that
+    passes the checks. Each model's frames are checked (``sfm_checks.check_frames``): frames
+    that fail leave it, it is cut at camera jumps that are not motion, and each piece of at
+    least ``min_segment_frames`` frames is a candidate. The best candidate by
+    :func:`preference` is written to ``output_folder`` (COLMAP binary format, in a temporary
+    sibling renamed when complete) with the other pieces of its attempt as SfM segments
+    (:func:`segment_rows`); only checked frames are in them.
+
+    Returns the quality table, one row per piece of each model of each attempt (``attempt,
+    mapper, seed, model, models, piece``; a model with no piece left has one row with ``piece``
+    -1), the figures of :func:`model_quality` of the piece, ``model_registered`` (the frames
+    the mapper registered in the model), ``dropped_frames`` and ``dropped`` (the model's frames
+    that the checks took out and why, on its first row), ``problems``, the wall seconds
+    ``matching_s``, ``mapping_s`` (this attempt) and ``sfm_s`` (all), ``chosen`` and
+    ``segment`` (-1 when not kept). Raises :class:`SfmError` naming ``source`` when the segments
+    hold fewer than ``fail_registered_fraction`` of the frames, or the chosen piece fails the
+    checks with ``on_quality_failure: stop``. ``threads`` is used by matching and mapping
+    unless ``options.deterministic`` asks for one thread there.
+    """
+    output_folder = Path(output_folder)
+    if output_folder.exists():
+        raise FileExistsError(f"{output_folder} exists already; remove it to reconstruct again")
+    output_folder.parent.mkdir(parents=True, exist_ok=True)
+    if options.deterministic:
+        threads = 1
+    work = output_folder.with_name(output_folder.name + ".work")
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir()
+    try:
+        rows, pieces = _map_and_check(
+            Path(database), Path(image_folder), image_names, work, options, threads, source
+        )
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    table = pd.DataFrame(rows)
+    candidates = table["piece"] >= 0
+    best = max(np.flatnonzero(candidates), key=lambda row: preference(rows[row]), default=-1)
+    table["sfm_s"] = (
+        table["matching_s"].iloc[0] + table.groupby("attempt")["mapping_s"].first().sum()
+    )
+    table["chosen"] = np.arange(len(table)) == best
+    table["segment"] = segment_rows(table, options.min_segment_frames)
+    check_chosen(table, best >= 0, options, source)
+    partial = output_folder.with_name(output_folder.name + ".tmp")
+    shutil.rmtree(partial, ignore_errors=True)
+    for row in table[table["segment"] >= 0].itertuples():
+        folder = partial / SEGMENTS_FOLDER / str(row.segment) if row.segment else partial
+        folder.mkdir(parents=True)
+        pieces[row.Index].write(folder)
+    partial.rename(output_folder)
+    return table
+
+
+def reconstruct_frames(
     image_folder: str | Path,
     image_names: list[str],
     mask_path: str | Path,
@@ -439,112 +584,141 @@ def reconstruct(
     threads: int = 1,
     source: str = "video",
 ) -> pd.DataFrame:
-    """Reconstruct the undistorted frames ``image_names`` of ``image_folder`` into a COLMAP model.
-
-    ``K: (3, 3)`` is the fixed pinhole camera (OpenCV pixels) of the frames as they are,
-    ``mask_path`` the field-of-view mask (255 = valid), eroded by ``mask_margin_px`` for the
-    features (:func:`feature_mask`). Features are found on frames downscaled to
-    ``max_image_size`` (COLMAP scales the keypoints back) after CLAHE when ``clahe_clip_limit``
-    > 0. Every model of every attempt is a candidate; the best by :func:`preference` is written to
-    ``output_folder`` (COLMAP binary format; written to a temporary sibling, then renamed).
-
-    Returns the quality table, one row per model of each attempt (``attempt, seed, model,
-    models``, the figures of :func:`model_quality`, ``problems``, the wall seconds
-    ``extraction_s`` (contrast normalisation and features), ``matching_s``, ``features_s``
-    (the two), ``mapping_s`` (this attempt), ``sfm_s`` (all), ``chosen``, ``segment``: the
-    model's SfM segment, -1 when not kept; an attempt without a model has one row with
-    ``model`` -1). The other models of the chosen model's attempt with at least
-    ``min_segment_frames`` frames are written as segments (:func:`segment_rows`). Raises
-    :class:`SfmError` naming ``source`` when the segments register fewer than
-    ``fail_registered_fraction`` of the frames, or the chosen model fails the checks with
-    ``on_quality_failure: stop``; with ``warn`` its problems are logged as a warning and stay
-    in its row. ``threads`` is used by extraction, and by matching and mapping unless
-    ``options.deterministic`` asks for one thread there.
-    """
+    """:func:`extract_features` and :func:`reconstruct` in one call, as the two rules run them
+    (features on ``threads`` threads); the quality table gains ``extraction_s``."""
     output_folder = Path(output_folder)
-    if output_folder.exists():
-        raise FileExistsError(f"{output_folder} exists already; remove it to reconstruct again")
-    output_folder.parent.mkdir(parents=True, exist_ok=True)
-    rows: list[dict] = []
-    best_row = -1
-    attempts: list[dict[int, pycolmap.Reconstruction]] = []
-    with tempfile.TemporaryDirectory(prefix="sfm-", dir=output_folder.parent) as work:
-        database = Path(work) / "database.db"
-        start = time.perf_counter()
-        mask = Path(work) / "feature_mask.png"
-        feature_mask(Path(mask_path), options.mask_margin_px, mask)
-        feature_folder = Path(image_folder)
-        if options.clahe_clip_limit > 0:
-            feature_folder = Path(work) / "clahe"
-            normalise_contrast(
-                Path(image_folder), image_names, options.clahe_clip_limit, feature_folder, threads
-            )
-        _extract(database, feature_folder, image_names, mask, K, options, threads)
+    database = output_folder.with_name(output_folder.name + ".features.db")
+    start = time.perf_counter()
+    try:
+        extract_features(image_folder, image_names, mask_path, K, database, options, threads)
         extraction_s = time.perf_counter() - start
-        if options.deterministic:
-            threads = 1
-        _match(database, options, threads)
-        features_s = time.perf_counter() - start
-        matching_s = features_s - extraction_s
-        log.info("%s: features in %.1f s, matches in %.1f s", source, extraction_s, matching_s)
-        for attempt in range(options.attempts):
-            seed = options.seed + attempt
-            start = time.perf_counter()
-            models = _map(
-                database, feature_folder, Path(work) / f"attempt{attempt}", options, seed, threads
-            )
-            mapping_s = time.perf_counter() - start
-            attempts.append(models)
-            candidates = sorted(models.items()) or [(-1, pycolmap.Reconstruction())]
-            scale = feature_scale(
-                *Image.open(feature_folder / image_names[0]).size, options.max_image_size
-            )
-            passed = False
-            for index, model in candidates:
-                quality = model_quality(model, len(image_names), scale)
-                problems = "; ".join(quality_problems(quality, options))
-                rows.append(
-                    {"attempt": attempt, "seed": seed, "model": index, "models": len(models)}
-                    | quality
-                    | {"problems": problems, "extraction_s": extraction_s}
-                    | {"matching_s": matching_s, "features_s": features_s, "mapping_s": mapping_s}
-                )
+        table = reconstruct(
+            database, image_folder, image_names, output_folder, options, threads, source
+        )
+    finally:
+        database.unlink(missing_ok=True)
+    return table.assign(extraction_s=extraction_s)
+
+
+def _map_and_check(
+    database: Path,
+    image_folder: Path,
+    image_names: list[str],
+    work: Path,
+    options: SfmOptions,
+    threads: int,
+    source: str,
+) -> tuple[list[dict], dict[int, pycolmap.Reconstruction]]:
+    """The quality rows of every attempt and the checked piece of each row."""
+    copy = work / "database.db"
+    shutil.copyfile(database, copy)
+    start = time.perf_counter()
+    _match(copy, options, threads)
+    matching_s = time.perf_counter() - start
+    log.info("%s: matches in %.1f s", source, matching_s)
+    scale = feature_scale(*Image.open(image_folder / image_names[0]).size, options.max_image_size)
+    rows: list[dict] = []
+    pieces: dict[int, pycolmap.Reconstruction] = {}
+    previous = None
+    for attempt, attempt_options in enumerate(attempt_plan(options)):
+        start = time.perf_counter()
+        models = _map(copy, image_folder, work / f"attempt{attempt}", attempt_options, threads)
+        mapping_s = time.perf_counter() - start
+        head = {"attempt": attempt, "mapper": attempt_options.mapper, "seed": attempt_options.seed}
+        head |= {"models": len(models), "matching_s": matching_s, "mapping_s": mapping_s}
+        passed = False
+        for index, model in sorted(models.items()) or [(-1, pycolmap.Reconstruction())]:
+            model_rows = _check_model(model, len(image_names), scale, options)
+            for row, checked in model_rows:
+                row = head | {"model": index} | row
                 log.info(
-                    "%s: attempt %d (seed %d) in %.1f s, model %d of %d: %s; %s",
+                    "%s: attempt %d (%s, seed %d) in %.1f s, model %d of %d, piece %d: %s; %s",
                     source,
                     attempt,
-                    seed,
+                    head["mapper"],
+                    head["seed"],
                     mapping_s,
                     index,
                     len(models),
-                    ", ".join(f"{k} {v:.3g}" for k, v in quality.items()),
-                    problems or "accepted",
+                    row["piece"],
+                    ", ".join(f"{k} {row[k]:.3g}" for k in QUALITY_LOGGED),
+                    row["problems"] or "accepted",
                 )
-                if index >= 0 and (
-                    best_row < 0 or preference(rows[-1]) > preference(rows[best_row])
-                ):
-                    best_row = len(rows) - 1
-                passed |= index >= 0 and not problems
-            if passed:
-                break
-    table = pd.DataFrame(rows)
-    table["sfm_s"] = features_s + table.groupby("attempt")["mapping_s"].first().sum()
-    table["chosen"] = np.arange(len(table)) == best_row
-    table["segment"] = segment_rows(table, options.min_segment_frames)
-    check_chosen(table, best_row >= 0, options, source)
-    partial = output_folder.with_name(output_folder.name + ".tmp")
-    shutil.rmtree(partial, ignore_errors=True)
-    for row in table[table["segment"] >= 0].itertuples():
-        folder = partial / SEGMENTS_FOLDER / str(row.segment) if row.segment else partial
-        folder.mkdir(parents=True)
-        attempts[row.attempt][row.model].write(folder)
-    partial.rename(output_folder)
-    return table
+                if checked is not None:
+                    pieces[len(rows)] = checked
+                    passed |= not row["problems"]
+                rows.append(row)
+            if model_rows[0][0]["dropped"]:
+                log.info(
+                    "%s: frames taken out of model %d: %s",
+                    source,
+                    index,
+                    model_rows[0][0]["dropped"],
+                )
+        fingerprint = _fingerprint(models)
+        if passed:
+            break
+        if fingerprint == previous:
+            log.info(
+                "%s: attempt %d reproduced the model of the attempt before it", source, attempt
+            )
+        previous = fingerprint
+    return rows, pieces
+
+
+QUALITY_LOGGED = ("registered", "points", "mean_track_length", "mean_reprojection_error_px")
+
+
+def _check_model(
+    model: pycolmap.Reconstruction, frames: int, scale: float, options: SfmOptions
+) -> list[tuple[dict, pycolmap.Reconstruction | None]]:
+    """The rows of one mapper model: one per checked piece, or one row without a piece."""
+    if model.num_reg_images() == 0:
+        row = model_quality(model, frames, scale) | {"piece": -1, "model_registered": 0}
+        row |= {"dropped_frames": 0, "dropped": "", "problems": "no model"}
+        return [(row, None)]
+    checks = check_frames(
+        model,
+        scale,
+        options.min_frame_observations,
+        options.max_frame_error_px,
+        options.max_step_ratio,
+        options.min_jump_shared_fraction,
+        options.min_segment_frames,
+    )
+    summary = {
+        "model_registered": model.num_reg_images(),
+        "dropped_frames": int((checks.frames["piece"] < 0).sum()),
+        "dropped": dropped_summary(checks.frames),
+    }
+    if not checks.pieces:
+        row = model_quality(model, frames, scale) | {"piece": -1} | summary
+        row["problems"] = (
+            f"no piece of at least {options.min_segment_frames} frames passes the frame checks"
+        )
+        return [(row, None)]
+    result = []
+    for index, image_ids in enumerate(checks.pieces):
+        checked = piece(model, image_ids)
+        row = model_quality(checked, frames, scale) | {"piece": index} | summary
+        if index:
+            row |= {"dropped_frames": 0, "dropped": ""}
+        row["problems"] = "; ".join(quality_problems(row, options))
+        result.append((row, checked))
+    return result
+
+
+def _fingerprint(models: dict[int, pycolmap.Reconstruction]) -> tuple:
+    """What tells two attempts' models apart: each model's registered frames and points."""
+    return tuple(
+        (sorted(model.image(i).name for i in model.reg_image_ids()), model.num_points3D())
+        for _, model in sorted(models.items())
+    )
 
 
 def segment_rows(table: pd.DataFrame, min_frames: int) -> np.ndarray:
-    """SfM segment of each row of a quality table (-1: not kept): the chosen model is 0, the
-    other models of its attempt with at least ``min_frames`` registered frames follow in the
+    """SfM segment of each row of a quality table (-1: not kept): the chosen piece is 0, the
+    other pieces of its attempt with at least ``min_frames`` registered frames follow in the
     order of their first frame."""
     segment = np.full(len(table), -1, dtype=np.int64)
     if not table["chosen"].any():
@@ -552,7 +726,7 @@ def segment_rows(table: pd.DataFrame, min_frames: int) -> np.ndarray:
     chosen = np.flatnonzero(table["chosen"])[0]
     others = np.flatnonzero(
         (table["attempt"] == table["attempt"].iloc[chosen])
-        & (table["model"] >= 0)
+        & (table["piece"] >= 0)
         & (table["registered"] >= min_frames)
         & ~table["chosen"]
     )
@@ -564,25 +738,27 @@ def segment_rows(table: pd.DataFrame, min_frames: int) -> np.ndarray:
 
 def check_chosen(table: pd.DataFrame, found: bool, options: SfmOptions, source: str) -> None:
     """Stop (:class:`SfmError`) when the kept segments of a quality table hold fewer than
-    ``fail_registered_fraction`` of the frames, or warn about (or stop at) the chosen model's
-    problems; ``found``: whether any attempt gave a model."""
+    ``fail_registered_fraction`` of the frames, or warn about (or stop at) the chosen piece's
+    problems; ``found``: whether any attempt gave a checked piece."""
     frames = int(table["frames"].iloc[0])
     chosen = table[table["chosen"]].iloc[0] if found else None
     registered = int(table.loc[table["segment"] >= 0, "registered"].sum())
+    attempts = table["attempt"].nunique()
     if chosen is None or registered < options.fail_registered_fraction * frames:
         raise SfmError(
-            f"{source}: SfM registered {registered} of {frames} frames in "
-            f"{options.attempts} attempts, at least {options.fail_registered_fraction:.0%} are "
+            f"{source}: SfM registered {registered} of {frames} frames that pass the checks in "
+            f"{attempts} attempt(s), at least {options.fail_registered_fraction:.0%} are "
             "needed; the video may lack texture or overlap between frames (try "
-            "sfm.clahe_clip_limit 2, a smaller sfm.peak_threshold, a larger sfm.overlap, or a "
-            "denser frame step)"
+            "sfm.clahe_clip_limit 2, a smaller sfm.peak_threshold, sfm.first_octave -1 for the "
+            "camera, a larger sfm.overlap, or a denser frame step)"
         )
     if chosen["problems"]:
         segments = int((table["segment"] >= 0).sum())
         message = (
-            f"{source}: the best of {len(table)} SfM models (attempt {chosen['attempt']}, model "
-            f"{chosen['model']}) fails the quality checks: {chosen['problems']}; kept "
-            f"{segments} SfM segment(s) with {registered} of {frames} frames"
+            f"{source}: the best of {len(table)} checked SfM models (attempt "
+            f"{chosen['attempt']}, model {chosen['model']}, piece {chosen['piece']}) fails the "
+            f"quality checks: {chosen['problems']}; kept {segments} SfM segment(s) with "
+            f"{registered} of {frames} frames"
         )
         if options.on_quality_failure == "stop":
             raise SfmError(

@@ -5,11 +5,13 @@ the cloud's principal axes (a top view: axes 1-2; a side view: axes 1-3), of the
 (SfM segment 0; the other segments have their own world frames). Bottom row: a few
 registered frames spread over the video with the SfM points they observe, coloured by z-depth
 (blue near, red far; one colour scale per frame). The title gives the figures of the chosen row
-of ``sfm_quality.tsv`` and, in red, its problems (the warning of ``on_quality_failure: warn``).
+of ``sfm_quality.tsv``, the frames that the frame checks took out of the model and why, and, in
+red, its problems (the warning of ``on_quality_failure: warn``).
 """
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Callable
 from pathlib import Path
 
@@ -89,9 +91,18 @@ def sfm_figure(
             f"; {model.segment.max() + 1} SfM segments with {len(model.frame_index)} frames "
             "(top: segment 0)"
         )
+    dropped = chosen.get("dropped", "")
+    if isinstance(dropped, str) and dropped:
+        summary += f"\n{int(chosen['dropped_frames'])} frames taken out by the frame checks"
     figure.suptitle(summary, fontsize=13)
+    notes = []
+    if isinstance(dropped, str) and dropped:
+        notes.append(f"taken out: {textwrap.shorten(dropped, 400)}")
     problems = chosen["problems"] if isinstance(chosen["problems"], str) else ""
     if problems:
-        figure.text(0.5, 0.005, f"fails the quality checks: {problems}", ha="center", c="r")
+        notes.append(f"fails the quality checks: {problems}")
+    if notes:
+        wrapped = "\n".join(textwrap.fill(note, 220) for note in notes)
+        figure.text(0.5, 0.005, wrapped, ha="center", va="bottom", c="r", fontsize=9)
     figure.savefig(path, dpi=80)
     plt.close(figure)
