@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 import yaml
 
-from endodepth.folds import Fold, fold_videos
+from endodepth.folds import Fold, development_patients, fold_videos
 from endodepth.sheets import read_sheet
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,3 +51,26 @@ def add_configs_option(parser: argparse.ArgumentParser) -> None:
         type=Path,
         default=[ROOT / "config" / "config.yaml", ROOT / "config" / "paper.yaml"],
     )
+
+
+def add_final_evaluation_option(parser: argparse.ArgumentParser) -> None:
+    """``--final-evaluation``: allow a test patient (docs/protocol.md)."""
+    parser.add_argument(
+        "--final-evaluation",
+        action="store_true",
+        help="allow test patients: this run is a final evaluation, not a choice of a setting",
+    )
+
+
+def development_only(config: dict, patients: list[str], final_evaluation: bool) -> None:
+    """Stop unless every patient of ``patients`` is a development patient of the config's sheet
+    (a validation subject or a ``role: development`` video's patient), or the caller says that
+    this is a final evaluation: a tuning bench never looks at a test patient (docs/protocol.md)."""
+    allowed = development_patients(video_sheet(config), config["folds"]["validation"])
+    refused = [patient for patient in patients if patient not in allowed]
+    if refused and not final_evaluation:
+        raise SystemExit(
+            f"{refused} are not development patients ({allowed}); settings are chosen on "
+            "development data only (docs/protocol.md). Pass --final-evaluation if this run "
+            "evaluates a final setting on test data."
+        )

@@ -1,15 +1,17 @@
-"""SfM settings on the embedded synthetic videos against their true camera paths.
+"""SfM settings on the synthetic development videos against their truth.
 
-Runs :func:`endodepth.training_data.sfm.reconstruct_frames` on the undistorted frames of finished
-videos (``<results>/videos/<video>/undistorted``) and prints one JSON row per video:
-registered fraction, models, camera path error after a similarity fit against the truth
-(``<results>/synthetic/<video>/truth``; % of the true path length), points, wall time. Used to
-check that a setting chosen for real tissue keeps every synthetic video 100 % registered with
-a path error <= 1 %; choose settings on the development videos, not on patient4 (the reported
-test fold).
+Runs the features and SfM of the workflow (:func:`endodepth.training_data.sfm.reconstruct_frames`,
+with the config's ``sfm`` section, each video's camera-sheet SfM options and ``--set`` on top)
+on the undistorted frames of finished videos (``<results>/videos/<video>/undistorted``) and
+prints one JSON row per video: frames registered in the chosen piece and kept after the checks,
+camera path error after a similarity fit against the truth (% of the true path length), median
+relative depth error of the SfM points at their keypoints after one global scale (%), points,
+frames the checks took out, and the seconds of extraction, matching and mapping. By default the
+videos are the development videos of the config's sheet (``role: development`` and the
+validation subjects); a test patient's video is refused unless ``--final-evaluation`` is given
+(docs/protocol.md).
 
-    python bench/sfm_synthetic.py --results /work/baseline/results \
-        --videos patient1 patient2 patient3 patient5 cadaver1 [--set key=value ...]
+    python bench/sfm_synthetic.py [--videos cadaver1 dev3] [--set mapper=incremental ...]
 """
 
 from __future__ import annotations
@@ -20,27 +22,22 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+import yaml
+from fold import ROOT, add_final_evaluation_option, development_only, video_sheet
 from sfm_overrides import add_set_option, sfm_overrides
+from training_data_quality import depth_error, trajectory_error
 
-from endodepth.evaluation.sfm_reference import path_error_percent
-from endodepth.geometry import invert
+from endodepth.sheets import read_sheet
 from endodepth.synthetic.truth import read_truth
-from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct_frames
+from endodepth.training_data.point_filter import PointFilterOptions, filter_points
+from endodepth.training_data.sfm import SfmOptions, camera_section, read_model, reconstruct_frames
 from endodepth.training_data.undistortion import read_undistorted
 
 
-def undistorted_K(folder) -> np.ndarray:
-    """``K`` of an undistorted folder; runs older than ``camera.json`` with ``K`` (such as
-    /work/baseline) stored ``fx, fy, cx, cy``."""
-    description = json.loads(folder.camera_path.read_text())
-    if "K" in description:
-        return folder.camera().K
-    fx, fy, cx, cy = (description[key] for key in ("fx", "fy", "cx", "cy"))
-    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-
-
-def measure_video(results: Path, video: str, options: SfmOptions, threads: int) -> dict:
+def measure_video(
+    results: Path, video: str, camera: str, options: SfmOptions, threads: int
+) -> dict:
+    """One video's SfM with ``options``, scored against its truth."""
     folder = read_undistorted(results / "videos" / video / "undistorted")
     truth = read_truth(results / "synthetic" / video / "truth")
     with tempfile.TemporaryDirectory(prefix="sfm-synthetic-") as work:
@@ -49,7 +46,7 @@ def measure_video(results: Path, video: str, options: SfmOptions, threads: int) 
             folder.images,
             folder.image_names(),
             folder.mask_path,
-            undistorted_K(folder),
+            folder.camera().K,
             Path(work) / "sfm",
             options,
             threads=threads,
@@ -58,36 +55,63 @@ def measure_video(results: Path, video: str, options: SfmOptions, threads: int) 
         seconds = time.perf_counter() - start
         model = read_model(Path(work) / "sfm")
     chosen = quality[quality["chosen"]].iloc[0]
-    true_poses = truth.cam_from_world[np.searchsorted(truth.frames, model.frame_index)]
+    first = model.segment == 0
+    segment_0 = type(model)(
+        frame_index=model.frame_index[first],
+        image_names=[n for n, f in zip(model.image_names, first, strict=True) if f],
+        cam_from_world=model.cam_from_world[first],
+        K=model.K,
+        width=model.width,
+        height=model.height,
+        points=model.points[model.points["segment"] == 0],
+        observations=model.observations[first[model.observations["frame_pos"].to_numpy()]],
+    )
+    points = filter_points(segment_0, PointFilterOptions())
+    calibration = results / "cameras" / camera / "calibration.json"
     return {
         "video": video,
-        "registered_fraction": float(chosen["registered_fraction"]),
-        "models": int(chosen["models"]),
+        "frames": int(chosen["frames"]),
+        "registered": int(chosen["registered"]),
+        "segment_frames": len(model.frame_index),
+        "dropped_frames": int(chosen["dropped_frames"]),
         "attempts": int(quality["attempt"].nunique()),
-        "path_error_percent": path_error_percent(
-            invert(model.cam_from_world)[:, :3, 3], invert(true_poses)[:, :3, 3]
-        ),
+        "path_error_percent": round(trajectory_error(segment_0, truth), 3),
+        "depth_error_percent": round(depth_error(segment_0, points, truth, calibration), 2),
         "points": int(chosen["points"]),
-        "mean_track_length": float(chosen["mean_track_length"]),
+        "filtered_points": int(points["inlier"].sum()),
         "problems": chosen["problems"],
-        "extraction_s": float(chosen["extraction_s"]),
-        "matching_s": float(chosen["matching_s"]),
-        "mapping_s": float(chosen["sfm_s"] - chosen["matching_s"]),
-        "sfm_s": seconds,
+        "extraction_s": round(float(chosen["extraction_s"]), 1),
+        "matching_s": round(float(chosen["matching_s"]), 1),
+        "mapping_s": round(float(chosen["sfm_s"]), 1),
+        "sfm_s": round(seconds, 1),
     }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--results", type=Path, default=Path("results"))
-    parser.add_argument("--videos", nargs="+", required=True)
+    parser.add_argument("--config", type=Path, default=ROOT / "config" / "config.yaml")
+    parser.add_argument("--results", type=Path, default=ROOT / "results")
+    parser.add_argument("--videos", nargs="+", help="default: the sheet's development videos")
     parser.add_argument("--threads", type=int, default=2)
     add_set_option(parser)
+    add_final_evaluation_option(parser)
     arguments = parser.parse_args()
+    config = yaml.safe_load(arguments.config.read_text())
+    sheet = video_sheet(config)
+    schema = yaml.safe_load((ROOT / "workflow/schemas/cameras.schema.yaml").read_text())
+    cameras = read_sheet(ROOT / config["cameras"], schema, "cameras")
+    development = sheet[
+        (sheet["role"] == "development") | sheet["patient"].isin(config["folds"]["validation"])
+    ]
+    videos = arguments.videos or [v for v in development.index if sheet.loc[v, "truth"]]
+    development_only(config, sorted(set(sheet.loc[videos, "patient"])), arguments.final_evaluation)
     overrides = sfm_overrides(arguments.set)
-    options = SfmOptions.from_config(overrides)
-    for video in arguments.videos:
-        row = measure_video(arguments.results, video, options, arguments.threads)
+    for video in videos:
+        camera = sheet.loc[video, "camera"]
+        section = camera_section(config["sfm"], cameras.loc[camera]) | overrides
+        row = measure_video(
+            arguments.results, video, camera, SfmOptions.from_config(section), arguments.threads
+        )
         print(json.dumps({**overrides, **row}), flush=True)
 
 

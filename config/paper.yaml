@@ -39,8 +39,8 @@ synthetic:
   tissue:
     mucosa_rgb: [0.86, 0.52, 0.46]
     vessels_per_cm2: 28.0
-  # Development subjects (role development in the video sheet; docs/protocol.md): dev1 and dev2
-  # look like the test patients, dev3 is deliberately unlike them: another frame size, a wider
+  # Development subjects (role development in the video sheet; docs/protocol.md): dev1, dev2
+  # and dev4 (long) look like the test patients, dev3 is deliberately unlike them: another frame size, a wider
   # and more distorted lens whose view is cut by the frame, a colon-like anatomy, a narrower
   # beam with stronger highlights, paler tissue with fewer vessels.
   subjects:
@@ -51,6 +51,8 @@ synthetic:
       endoscope: {focal_px: [112.0, 128.0], k1: [-0.42, -0.34], fov_radius: [0.52, 0.56]}
       light: {emission_exponent: 3.0, specular: 1.0, shininess: 60.0, vignetting: 0.5, exposure_target: 0.45}
       tissue: {mucosa_rgb: [0.92, 0.64, 0.52], vessels_per_cm2: 12.0}
+    dev4:  # a long video (400 frames) for the speed of the whole chain on one video
+      frames: 400
 
 calibration:
   detector: classic
@@ -183,8 +185,12 @@ methods:
 
 # `snakemake --cores 2 study`: every fold, every method (results/study/).
 study:
+  name: study
+  train_threads: 1
   folds: [patient1, patient2, patient3, patient4, patient5]
   methods: [sfl+dcl, sfl, photometric-l1, photometric-ssim]
+  seeds: {sfl+dcl: 3, sfl: 3}
+  comparisons: [[sfl+dcl, sfl], [sfl+dcl, photometric-l1], [sfl+dcl, photometric-ssim]]
   figure_fold: patient4
   scaling: depth_scaling
 

@@ -765,6 +765,7 @@ def tiny_workflow_config() -> dict:
         "folds": {"test": ["p1"], "validation": ["p2"]},
     }
     config["calibration"]["min_views"] = 6
+    config["sfm"]["first_octave"] = 0  # the rendered terrain, like the embedded cameras
     return config
 
 

@@ -68,10 +68,16 @@ OPTIONS = {
 # predictions, passed as is to the study rule; the per-subject looks of the synthetic subjects,
 # laid over the section for each subject before its options are built
 # (``endodepth.synthetic.dataset.subject_section``).
-PLAIN_KEYS = {"study.scaling", "synthetic.subjects"}
+PLAIN_KEYS = {
+    "study.scaling",
+    "study.name",
+    "study.train_threads",
+    "study.seeds",
+    "study.comparisons",
+    "synthetic.subjects",
+}
 # Where the default configuration (2-core CPU) deliberately departs from the defaults (the
-# paper's values): a smaller network and a shorter training with Adam, and SIFT without doubling the
-# richly textured embedded frames; see the comments in config.yaml.
+# paper's values): a smaller network and a shorter training with Adam; see the comments in config.yaml.
 CONFIG_OVERRIDES = {
     "model.first_channels": 32,
     "model.down_layers": [2, 2, 2, 2, 2],
@@ -87,7 +93,11 @@ CONFIG_OVERRIDES = {
     "training.optimizer": "adam",
     "training.lr_min": 2.0e-5,
     "training.lr_max": 2.0e-4,
-    "sfm.first_octave": 0,
+    "study.comparisons": [
+        ["sfl+dcl", "sfl"],
+        ["sfl+dcl", "photometric-l1"],
+        ["sfl+dcl", "photometric-ssim"],
+    ],
 }
 # The paper-scale configuration: paper resolution and more data-loader workers on a GPU.
 PAPER_OVERRIDES = {
@@ -95,6 +105,7 @@ PAPER_OVERRIDES = {
     "sparse_data.width": 320,
     "training.num_workers": 4,
     "training.log_every_s": 60,
+    "study.comparisons": CONFIG_OVERRIDES["study.comparisons"],
 }
 
 

@@ -1,5 +1,6 @@
 """COLMAP SfM through pycolmap on a rendered video: fixed camera, pose convention, trajectory."""
 
+import contextlib
 import sqlite3
 
 import cv2
@@ -25,6 +26,7 @@ from endodepth.training_data.sfm import (
     check_chosen,
     colmap_camera_params,
     feature_scale,
+    match_features,
     normalise_contrast,
     preference,
     quality_problems,
@@ -226,7 +228,9 @@ def test_quality_table_has_a_row_per_piece_and_the_times(reconstruction):
     assert list(quality["attempt"]) == [0] and list(quality["piece"]) == [0]  # passed: no retry
     assert quality["chosen"].sum() == 1 and quality["dropped_frames"].item() == 0
     assert quality["model_registered"].item() == quality["registered"].item() == FRAMES
-    assert (quality["sfm_s"] >= quality["matching_s"] + quality["mapping_s"] - 1e-9).all()
+    assert (quality["sfm_s"] >= quality["mapping_s"] - 1e-9).all() and (
+        quality["mapping_s"] > 0
+    ).all()
     assert (quality["matching_s"] > 0).all() and (quality["extraction_s"] > 0).all()
 
 
@@ -438,3 +442,24 @@ def test_frames_with_few_observations_or_a_high_error_leave_the_model(reconstruc
     kept = piece(bad, checks.pieces[0])
     assert "000005.png" not in {kept.image(i).name for i in kept.reg_image_ids()}
     assert min(len(p.track.elements) for p in kept.points3D.values()) >= 2
+
+
+def test_matching_in_processes_gives_the_one_thread_matches(reconstruction, tmp_path):
+    """The deterministic mode's matching on two threads (two processes, each a run of pairs)
+    writes the same matches and verified geometries as on one."""
+    folder = reconstruction[3]
+    options = SfmOptions()
+    features = tmp_path / "features.db"
+    K = folder.camera().K
+    _extract(features, folder.images, folder.image_names(), folder.mask_path, K, options, 1)
+    tables = []
+    for threads in (1, 2):
+        match_features(features, tmp_path / f"matches{threads}.db", options, threads)
+        with contextlib.closing(sqlite3.connect(tmp_path / f"matches{threads}.db")) as db:
+            tables.append(
+                [
+                    sorted(db.execute(f"SELECT * FROM {table}"))
+                    for table in ("matches", "two_view_geometries")
+                ]
+            )
+    assert len(tables[0][0]) > 50 and tables[0] == tables[1]

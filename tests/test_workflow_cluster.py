@@ -39,6 +39,7 @@ def tiny_workdir(root: Path) -> Path:
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
     config |= {"videos": "config/videos.tsv", "folds": {"test": ["p1"], "validation": ["p2"]}}
     config["calibration"]["min_views"] = 6
+    config["sfm"]["first_octave"] = 0  # the rendered terrain, like the embedded cameras
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
     (root / "config/cameras.tsv").write_text("\n".join(CAMERAS[:2]) + "\n")
     write_sheet(root, ["v1\tp1\tcam1\tdata/v1.mp4\t\t", "v2\tp2\tcam1\tdata/v1.mp4\t\t"])

@@ -36,6 +36,7 @@ def workdir(tmp_path_factory) -> Path:
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
     config |= {"videos": "config/videos.tsv", "folds": {"test": ["p1"], "validation": ["p2"]}}
     config["calibration"]["min_views"] = 6
+    config["sfm"]["first_octave"] = 0  # the rendered terrain, like the embedded cameras
     config["sparse_data"] |= {"height": 64, "width": 96}
     config["model"] |= {"first_channels": 16, "down_layers": [1] * 5, "up_layers": [1] * 5}
     config["model"]["bottleneck_layers"] = 1

@@ -44,9 +44,9 @@ def workdir(tmp_path_factory) -> Path:
     (root / "data/sinus.yaml").write_text(yaml.safe_dump(INTRINSICS))
     mask = FRAMES / "undistorted_mask.bmp"
     (root / "config/cameras.tsv").write_text(
-        "camera\tintrinsics\tfov_mask\tprocessing_width\n"
-        f"sinus\tdata/sinus.yaml\t{mask}\t{WIDTH}\n"  # the camera's own processing width
-        f"sinus_config\tdata/sinus.yaml\t{mask}\t\n"  # the config's
+        "camera\tintrinsics\tfov_mask\tprocessing_width\tfirst_octave\n"
+        f"sinus\tdata/sinus.yaml\t{mask}\t{WIDTH}\t-1\n"  # the camera's own width and octave
+        f"sinus_config\tdata/sinus.yaml\t{mask}\t\t\n"  # the config's
     )
     (root / "config/videos.tsv").write_text(
         "video\tpatient\tcamera\tvideo_file\tstart\tend\trole\n"
@@ -56,7 +56,7 @@ def workdir(tmp_path_factory) -> Path:
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
     config["folds"] = {"test": [], "validation": []}  # no training: data and inference only
     config["undistort"]["processing_width"] = CONFIG_WIDTH  # cameras without their own
-    config["sfm"]["first_octave"] = -1  # real tissue (README, step 2)
+    config["sfm"]["first_octave"] = 0  # the camera sheet gives the real camera its own, -1
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
     result = snakemake(root, "results/videos/real/sparse_stats.tsv")
     assert result.returncode == 0, result.stderr[-3000:]
@@ -112,6 +112,7 @@ def test_sfm_and_sparse_data_at_the_processing_resolution(workdir):
     np.testing.assert_allclose(grid.undistorted_from_raw(raw_uv), undistorted_uv, atol=1e-6)
     sparse = load_sparse_video(video / "sparse")
     assert len(sparse) == chosen["registered"]
+    assert "first_octave -1," in (workdir / "logs/sfm_features/real.log").read_text()
 
 
 def test_depth_of_the_real_frame_folder_without_sfm(workdir):

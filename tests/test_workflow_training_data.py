@@ -21,7 +21,8 @@ from endodepth.synthetic.dataset import SyntheticOptions, synthesize_subject
 from endodepth.training_data.sparse_video import load_sparse_video
 from endodepth.video import read_frames, write_video
 
-STAGES = ["undistort", "sfm_features", "sfm", "filter_points", "smooth_visibility", "sparse_data"]
+STAGES = ["undistort", "sfm_features", "sfm_matches", "sfm", "filter_points"]
+STAGES += ["smooth_visibility", "sparse_data"]
 SHEET_HEADER = "video\tpatient\tcamera\tvideo_file\tstart\tend\n"
 CAMERAS = [
     "camera\tcalibration\tboard_columns\tboard_rows\tsquare_mm\tintrinsics\tfov_mask",
@@ -68,6 +69,7 @@ def workdir(tmp_path_factory) -> Path:
     config = yaml.safe_load((REPOSITORY / "config/config.yaml").read_text())
     config |= {"videos": "config/videos.tsv", "folds": {"test": ["p1"], "validation": ["p2"]}}
     config["calibration"]["min_views"] = 6
+    config["sfm"]["first_octave"] = 0  # the rendered terrain, like the embedded cameras
     (root / "config/config.yaml").write_text(yaml.safe_dump(config))
     rows = ["v1\tp1\tcam1\tdata/v1.mp4\t\t", "v2\tp2\tcam1\tdata/v2.mp4\t\t"]
     rows += ["split\tp1\tcam1\tdata/split.mp4\t\t", "spliced\tp3\tcavity\tdata/spliced.mp4\t\t"]

@@ -20,8 +20,7 @@ synthetic:
   tissue: {}
 calibration: {}
 undistort: {}
-sfm:
-  first_octave: 0  # the rendered texture, as in config/config.yaml
+sfm: {}  # the cameras' first_octave 0 (rendered texture) is in the camera sheet, as in config/
 filter_points: {}
 visibility: {}
 sparse_data:

@@ -5,5 +5,5 @@
 videos: config/real_sinus/videos.tsv
 cameras: config/real_sinus/cameras.tsv
 folds: {test: [], validation: []}  # no training here: training data and inference only
-sfm:
-  first_octave: -1  # SIFT on the doubled image: real tissue needs it (docs/training-data.md)
+# SfM options of the camera (first_octave -1: SIFT on the doubled image, which real tissue
+# needs) are in its row of cameras.tsv.

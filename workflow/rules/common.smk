@@ -14,6 +14,7 @@ from endodepth.learning.training_options import TrainingOptions
 from endodepth.sheets import SheetError, read_sheet
 from endodepth.snakemake_workarounds import list_only_changed_params
 from endodepth.synthetic.dataset import subject_section
+from endodepth.training_data.sfm import camera_section
 
 SCHEMAS = Path(workflow.basedir) / "schemas"
 VIDEO_FILES = ["video_file", "ct_surface", "landmarks", "truth"]
@@ -177,6 +178,17 @@ def check_study(study, sheet):
             f"config study.folds: patients {wrong} are not in the video sheet {config['videos']} "
             f"(known: {sorted(patients)})"
         )
+    unknown = sorted(set(study.get("seeds", {})) - set(known))
+    if unknown:
+        raise ValueError(
+            f"config study.seeds: {unknown} not defined; known methods: {known}"
+        )
+    compared = {m for pair in study.get("comparisons", []) for m in pair}
+    outside = sorted(compared - set(study.get("methods", [])))
+    if outside:
+        raise ValueError(
+            f"config study.comparisons: {outside} not in study.methods {study.get('methods')}"
+        )
     if study.get("figure_fold") not in folds:
         raise ValueError(
             f"config study.figure_fold: {study.get('figure_fold')!r} is not one of study.folds "
@@ -192,22 +204,52 @@ warn_test_videos_without_ct(videos, config["folds"])
 check_stage_options()
 
 
-def method_dir(method):
-    """The method's part of a fold's paths (the ``{method}`` wildcard): empty for the paper's
-    method, else a slash and the method's name (results/fold_patient4/sfl/...)."""
-    return "" if method == DEFAULT_METHOD else str(PurePosixPath("/", method))
+def method_dir(method, seed=0):
+    """A run's part of a fold's paths (the ``{method}`` wildcard): the method's, empty for the
+    paper's method, else a slash and the method's name (results/fold_patient4/sfl/...), then
+    the seed's, empty for seed 0, else /seed<k> (results/fold_patient4/sfl/seed1/...).
+    """
+    parts = [] if method == DEFAULT_METHOD else [method]
+    parts += [f"seed{seed}"] if seed else []
+    if not parts:
+        return ""
+    return str(PurePosixPath("/", *parts))
+
+
+SEED_PART = re.compile(r"[/]seed([1-9][0-9]*)$")
 
 
 def method_of(wildcards):
     """The method named by the ``{method}`` wildcard."""
-    return wildcards.method.removeprefix("/") or DEFAULT_METHOD
+    return SEED_PART.sub("", wildcards.method).removeprefix("/") or DEFAULT_METHOD
+
+
+def seed_of(wildcards):
+    """The seed k named by the ``{method}`` wildcard (0 without a seed part); the run trains
+    with ``training.seed + k``."""
+    match = SEED_PART.search(wildcards.method)
+    return int(match.group(1)) if match else 0
+
+
+def training_section(wildcards):
+    """The run's ``training`` section: its method's, with the seed of its seed part."""
+    section = method_section(method_of(wildcards), "training")
+    return section | {"seed": section["seed"] + seed_of(wildcards)}
+
+
+def train_threads(wildcards):
+    """Threads of a training: 2, or ``study.train_threads`` for the runs of a study (every
+    training of a study on the same thread count, docs/protocol.md)."""
+    return study_section("train_threads") if wildcards.study else 2
 
 
 OTHER_METHODS = [re.escape(m) for m in config["methods"] if m != DEFAULT_METHOD]
+METHOD_PART = f"(?:/(?:{'|'.join(OTHER_METHODS)}))?" if OTHER_METHODS else ""
 
 
 wildcard_constraints:
-    method=f"(?:/(?:{'|'.join(OTHER_METHODS)}))?" if OTHER_METHODS else "",
+    method=f"{METHOD_PART}(?:[/]seed[1-9][0-9]*)?",
+    study="(?:[A-Za-z0-9_-]+/)?",
     video="|".join(videos.index),
     camera="|".join(cameras.index),
     patient="|".join(videos["patient"].unique()),
@@ -258,15 +300,9 @@ def undistort_section(wildcards):
     return config["undistort"] | {"processing_width": width}
 
 
-CAMERA_SFM_KEYS = ["first_octave", "clahe_clip_limit", "max_image_size", "peak_threshold"]
-"""SfM options a camera sheet row may set for that camera's videos."""
-
-
 def sfm_section(wildcards):
-    """Config ``sfm`` with the camera's own values of CAMERA_SFM_KEYS where its row sets them."""
-    row = cameras.loc[video_row(wildcards)["camera"]]
-    own = {key: row[key] for key in CAMERA_SFM_KEYS if key in row and row[key] is not None}
-    return config["sfm"] | own
+    """Config ``sfm`` with the camera's own SfM options where its row sets them."""
+    return camera_section(config["sfm"], cameras.loc[video_row(wildcards)["camera"]])
 
 
 def video_segment(wildcards):
@@ -314,8 +350,9 @@ def has(video, column):
 def fold_evaluations(wildcards):
     """Per-video evaluation tables of a fold: SfM always, dense truth and CT where available."""
     tables = []
+    fold = f"results/{wildcards.study}fold_{wildcards.patient}{wildcards.method}"
     for video in fold_of(wildcards.patient).test:
-        prefix = f"results/fold_{wildcards.patient}{wildcards.method}/eval/{video}"
+        prefix = f"{fold}/eval/{video}"
         tables.append(f"{prefix}.sfm.parquet")
         if has(video, "truth"):
             tables.append(f"{prefix}.dense_truth.parquet")
@@ -324,17 +361,18 @@ def fold_evaluations(wildcards):
     return tables
 
 
-def fusion_metrics(patient):
-    """Fusion metrics of a fold's test videos that have a CT surface and landmarks."""
+def fusion_metrics(patient, study=""):
+    """Fusion metrics of a fold's test videos that have a CT surface and landmarks (``study``:
+    the fold's tree, "" or a study's name and a slash)."""
     return [
-        f"results/fold_{patient}/fusion/{video}/metrics.csv"
+        f"results/{study}fold_{patient}/fusion/{video}/metrics.csv"
         for video in fold_of(patient).test
         if has(video, "ct_surface") and has(video, "landmarks")
     ]
 
 
 def fold_fusions(wildcards):
-    return fusion_metrics(wildcards.patient)
+    return fusion_metrics(wildcards.patient, wildcards.study)
 
 
 def sheet_file(column):
@@ -432,12 +470,40 @@ def sfm_reference_folds(wildcards):
     return [p for p, _ in sfm_reference_videos()]
 
 
+STUDY_NAME = config.get("study", {}).get("name", "study")
+"""The study's folder under results/: its runs (results/<name>/fold_<p>/...) and tables."""
+
+
+def study_tree():
+    """The ``{study}`` wildcard's value of the study's runs."""
+    return f"{STUDY_NAME}/"
+
+
+def study_runs():
+    """(fold patient, method, seed) of every run of the study: each method of
+    ``study.methods`` on each fold of ``study.folds`` with seeds 0 .. ``study.seeds[method]``
+    - 1 (1 seed for a method not named there)."""
+    seeds = study_section().get("seeds", {})
+    return [
+        (p, m, k)
+        for p in study_section("folds")
+        for m in study_section("methods")
+        for k in range(seeds.get(m, 1))
+    ]
+
+
+def study_run_param(wildcards):
+    """Params function: [fold patient, method, seed] of each file of the ``per_frame`` input."""
+    return [list(run) for run in study_runs()]
+
+
 def fused_folds():
     """The study folds whose test videos are fused (the ``fuse`` jobs fuse the default
-    method's depths): every fold with a CT test video, if the study has that method."""
+    method's depths, seed 0): every fold with a CT test video, if the study has that method.
+    """
     if DEFAULT_METHOD not in study_section("methods"):
         return []
-    return [p for p in study_section("folds") if fusion_metrics(p)]
+    return [p for p in study_section("folds") if fusion_metrics(p, study_tree())]
 
 
 def study_fused_method(wildcards):
@@ -446,39 +512,38 @@ def study_fused_method(wildcards):
 
 
 def study_inputs(wildcards):
-    """Per-frame tables of every configured (fold, method) and the SfM reference of each test
-    video with truth (Table I); the paper method's eval.csv and training curves per fold (Fig.
-    4a); the figure fold's first test video per method (Fig. 3).
+    """Per-frame tables of every run of the study (:func:`study_runs`) and the SfM reference of
+    each test video with truth (Table I); the paper method's eval.csv and training curves per
+    fold, seed 0 (Fig. 4a); the figure fold's first test video per method, seed 0 (Fig. 3).
     """
     study = study_section()
     check_study(study, videos)
     folds, methods, patient = study["folds"], study["methods"], study["figure_fold"]
     paper = methods[0]
     video = qualitative_video(patient)
+    tree = f"results/{study_tree()}"
     inputs = {
         "per_frame": [
-            f"results/fold_{p}{method_dir(m)}/eval_per_frame.parquet"
-            for p in folds
-            for m in methods
+            f"{tree}fold_{p}{method_dir(m, k)}/eval_per_frame.parquet"
+            for p, m, k in study_runs()
         ],
-        "summaries": [f"results/fold_{p}{method_dir(paper)}/eval.csv" for p in folds],
+        "summaries": [f"{tree}fold_{p}{method_dir(paper)}/eval.csv" for p in folds],
         "curves": [
-            f"results/fold_{p}{method_dir(paper)}/training_curves.csv" for p in folds
+            f"{tree}fold_{p}{method_dir(paper)}/training_curves.csv" for p in folds
         ],
         "predictions": [
-            f"results/fold_{patient}{method_dir(m)}/predictions/{video}.npz"
+            f"{tree}fold_{patient}{method_dir(m)}/predictions/{video}.npz"
             for m in methods
         ],
         "sparse": f"results/videos/{video}/sparse",
         "sfm_reference": [
-            f"results/study/sfm_reference/{v}.parquet"
-            for _, v in sfm_reference_videos()
+            f"results/sfm_reference/{v}.parquet" for _, v in sfm_reference_videos()
         ],
-        "fusions": [f"results/fold_{p}/fusion.csv" for p in fused_folds()],
+        "fusions": [f"{tree}fold_{p}/fusion.csv" for p in fused_folds()],
     }
     if has(video, "ct_surface") and has(video, "landmarks"):
         inputs["ct_clouds"] = [
-            f"results/fold_{patient}{method_dir(m)}/eval/{video}.ct_clouds.npz"
+            f"{tree}fold_{patient}{method_dir(m)}/eval/{video}.ct_clouds.npz"
             for m in methods
         ]
         inputs["ct_surface"] = videos.loc[video, "ct_surface"]

@@ -3,14 +3,14 @@
 
 rule evaluate_sfm:
     input:
-        predictions="results/fold_{patient}{method}/predictions/{video}.npz",
+        predictions="results/{study}fold_{patient}{method}/predictions/{video}.npz",
         sparse="results/videos/{video}/sparse",
     output:
-        "results/fold_{patient}{method}/eval/{video}.sfm.parquet",
+        "results/{study}fold_{patient}{method}/eval/{video}.sfm.parquet",
     log:
-        "logs/evaluate_sfm/{patient}{method}/{video}.log",
+        "logs/evaluate_sfm/{study}{patient}{method}/{video}.log",
     benchmark:
-        "benchmarks/evaluate_sfm/{patient}{method}/{video}.tsv"
+        "benchmarks/evaluate_sfm/{study}{patient}{method}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
@@ -25,15 +25,15 @@ rule evaluate_sfm:
 
 rule evaluate_dense_truth:
     input:
-        predictions="results/fold_{patient}{method}/predictions/{video}.npz",
+        predictions="results/{study}fold_{patient}{method}/predictions/{video}.npz",
         sparse="results/videos/{video}/sparse",
         truth=sheet_file("truth"),
     output:
-        "results/fold_{patient}{method}/eval/{video}.dense_truth.parquet",
+        "results/{study}fold_{patient}{method}/eval/{video}.dense_truth.parquet",
     log:
-        "logs/evaluate_dense_truth/{patient}{method}/{video}.log",
+        "logs/evaluate_dense_truth/{study}{patient}{method}/{video}.log",
     benchmark:
-        "benchmarks/evaluate_dense_truth/{patient}{method}/{video}.tsv"
+        "benchmarks/evaluate_dense_truth/{study}{patient}{method}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
@@ -52,7 +52,7 @@ rule evaluate_sfm_reference:
         sparse="results/videos/{video}/sparse",
         truth=sheet_file("truth"),
     output:
-        "results/study/sfm_reference/{video}.parquet",
+        "results/sfm_reference/{video}.parquet",
     log:
         "logs/evaluate_sfm_reference/{video}.log",
     benchmark:
@@ -71,18 +71,18 @@ rule evaluate_sfm_reference:
 
 rule evaluate_ct:
     input:
-        predictions="results/fold_{patient}{method}/predictions/{video}.npz",
+        predictions="results/{study}fold_{patient}{method}/predictions/{video}.npz",
         sparse="results/videos/{video}/sparse",
         ct_surface=sheet_file("ct_surface"),
         landmarks=sheet_file("landmarks"),
         truth=optional_truth,
     output:
-        table="results/fold_{patient}{method}/eval/{video}.ct.parquet",
-        clouds="results/fold_{patient}{method}/eval/{video}.ct_clouds.npz",
+        table="results/{study}fold_{patient}{method}/eval/{video}.ct.parquet",
+        clouds="results/{study}fold_{patient}{method}/eval/{video}.ct_clouds.npz",
     log:
-        "logs/evaluate_ct/{patient}{method}/{video}.log",
+        "logs/evaluate_ct/{study}{patient}{method}/{video}.log",
     benchmark:
-        "benchmarks/evaluate_ct/{patient}{method}/{video}.tsv"
+        "benchmarks/evaluate_ct/{study}{patient}{method}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
@@ -101,22 +101,22 @@ rule evaluate:
         fold_evaluations,
     output:
         summary=report(
-            "results/fold_{patient}{method}/eval.csv",
+            "results/{study}fold_{patient}{method}/eval.csv",
             caption="../report/fold_eval.rst",
-            category="fold_{patient}{method}",
+            category="{study}fold_{patient}{method}",
             subcategory="Evaluation",
         ),
         table=report(
-            "results/fold_{patient}{method}/eval.html",
+            "results/{study}fold_{patient}{method}/eval.html",
             caption="../report/fold_eval.rst",
-            category="fold_{patient}{method}",
+            category="{study}fold_{patient}{method}",
             subcategory="Evaluation",
         ),
-        per_frame="results/fold_{patient}{method}/eval_per_frame.parquet",
+        per_frame="results/{study}fold_{patient}{method}/eval_per_frame.parquet",
     log:
-        "logs/evaluate/{patient}{method}.log",
+        "logs/evaluate/{study}{patient}{method}.log",
     benchmark:
-        "benchmarks/evaluate/{patient}{method}.tsv"
+        "benchmarks/evaluate/{study}{patient}{method}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
@@ -125,5 +125,6 @@ rule evaluate:
         runtime=5,
     params:
         method=method_of,
+        seed=seed_of,
     script:
         "../scripts/evaluate.py"

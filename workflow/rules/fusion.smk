@@ -3,20 +3,20 @@
 
 rule fuse:
     input:
-        predictions="results/fold_{patient}/predictions/{video}.npz",
+        predictions="results/{study}fold_{patient}/predictions/{video}.npz",
         sparse="results/videos/{video}/sparse",
         ct_surface=sheet_file("ct_surface"),
         landmarks=sheet_file("landmarks"),
         truth=optional_truth,
     output:
-        fused="results/fold_{patient}/fusion/{video}/fused.ply",
-        reference="results/fold_{patient}/fusion/{video}/sfm_reference.ply",
-        metrics="results/fold_{patient}/fusion/{video}/metrics.csv",
-        figure="results/fold_{patient}/fusion/{video}/figure.png",
+        fused="results/{study}fold_{patient}/fusion/{video}/fused.ply",
+        reference="results/{study}fold_{patient}/fusion/{video}/sfm_reference.ply",
+        metrics="results/{study}fold_{patient}/fusion/{video}/metrics.csv",
+        figure="results/{study}fold_{patient}/fusion/{video}/figure.png",
     log:
-        "logs/fuse/{patient}/{video}.log",
+        "logs/fuse/{study}{patient}/{video}.log",
     benchmark:
-        "benchmarks/fuse/{patient}/{video}.tsv"
+        "benchmarks/fuse/{study}{patient}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1
@@ -34,11 +34,11 @@ rule fusion:
     input:
         fold_fusions,
     output:
-        "results/fold_{patient}/fusion.csv",
+        "results/{study}fold_{patient}/fusion.csv",
     log:
-        "logs/fusion/{patient}.log",
+        "logs/fusion/{study}{patient}.log",
     benchmark:
-        "benchmarks/fusion/{patient}.tsv"
+        "benchmarks/fusion/{study}{patient}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1

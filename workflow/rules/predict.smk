@@ -3,14 +3,14 @@
 
 rule predict:
     input:
-        model="results/fold_{patient}{method}/model.pt",
+        model="results/{study}fold_{patient}{method}/model.pt",
         sparse="results/videos/{video}/sparse",
     output:
-        "results/fold_{patient}{method}/predictions/{video}.npz",
+        "results/{study}fold_{patient}{method}/predictions/{video}.npz",
     log:
-        "logs/predict/{patient}{method}/{video}.log",
+        "logs/predict/{study}{patient}{method}/{video}.log",
     benchmark:
-        "benchmarks/predict/{patient}{method}/{video}.tsv"
+        "benchmarks/predict/{study}{patient}{method}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 2
@@ -26,14 +26,14 @@ rule predict:
 
 rule point_clouds:
     input:
-        predictions="results/fold_{patient}{method}/predictions/{video}.npz",
+        predictions="results/{study}fold_{patient}{method}/predictions/{video}.npz",
         sparse="results/videos/{video}/sparse",
     output:
-        directory("results/fold_{patient}{method}/point_clouds/{video}"),
+        directory("results/{study}fold_{patient}{method}/point_clouds/{video}"),
     log:
-        "logs/point_clouds/{patient}{method}/{video}.log",
+        "logs/point_clouds/{study}{patient}{method}/{video}.log",
     benchmark:
-        "benchmarks/point_clouds/{patient}{method}/{video}.tsv"
+        "benchmarks/point_clouds/{study}{patient}{method}/{video}.tsv"
     conda:
         "../../envs/endodepth.yaml"
     threads: 1

@@ -1,7 +1,8 @@
-# COLMAP structure from motion of each undistorted video, through pycolmap, in two jobs:
-# features (SIFT, on every thread: the same features on any number) and matching, mapping and
-# the frame checks (one thread in the deterministic mode, sfm.deterministic, the default:
-# COLMAP varies from run to run on more). The features database is a temporary file.
+# COLMAP structure from motion of each undistorted video, through pycolmap, in three jobs:
+# features (SIFT) and matches, each on every thread (the same features and matches on any
+# number), then mapping and the frame checks (one thread in the deterministic mode,
+# sfm.deterministic, the default: COLMAP's mapping varies from run to run on more). The
+# features and matches databases are temporary files.
 
 
 rule sfm_features:
@@ -25,10 +26,31 @@ rule sfm_features:
         "../scripts/sfm_features.py"
 
 
+rule sfm_matches:
+    input:
+        "results/videos/{video}/sfm_features.db",
+    output:
+        temp("results/videos/{video}/sfm_matches.db"),
+    log:
+        "logs/sfm_matches/{video}.log",
+    benchmark:
+        "benchmarks/sfm_matches/{video}.tsv"
+    conda:
+        "../../envs/endodepth.yaml"
+    threads: 2
+    resources:
+        mem_mb=4000,
+        runtime=60,
+    params:
+        sfm=sfm_section,
+    script:
+        "../scripts/sfm_matches.py"
+
+
 rule sfm:
     input:
         undistorted="results/videos/{video}/undistorted",
-        features="results/videos/{video}/sfm_features.db",
+        matches="results/videos/{video}/sfm_matches.db",
     output:
         model=directory("results/videos/{video}/sfm"),
         quality="results/videos/{video}/sfm_quality.tsv",

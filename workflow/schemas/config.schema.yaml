@@ -723,8 +723,32 @@ properties:
   study:
     type: object
     additionalProperties: false
-    description: The paper's studies across folds and methods (rule `study`, results/study/).
+    description: The paper's studies across folds, methods and seeds (rule `study`, results/<name>/; docs/protocol.md). A study trains its own runs, all on train_threads threads, under results/<name>/fold_<patient>/<method>/seed<k>/.
     properties:
+      name:
+        type: string
+        pattern: "^[A-Za-z0-9_-]+$"
+        default: study
+        description: The study's folder under results/ (its runs and tables), so that two studies (two test draws) live side by side.
+      train_threads:
+        type: integer
+        minimum: 1
+        default: 1
+        description: Threads of every training of the study (the thread count changes a model as a seed does, so the runs of a study share it); two 1-thread trainings side by side use two cores best.
+      seeds:
+        type: object
+        default: {}
+        additionalProperties: {type: integer, minimum: 1}
+        description: Seeds per method (seeds 0 .. n-1; seed k trains with training.seed + k); a method not named here has one, a named method outside study.methods is left out.
+      comparisons:
+        type: array
+        default: []
+        items:
+          type: array
+          items: {type: string}
+          minItems: 2
+          maxItems: 2
+        description: The study's claims, the family of tests corrected together with Holm (comparisons.csv), each a pair [a, b] of study methods compared on SfM abs rel, dense abs rel and the CT residual. With several seeds of both in every fold the runs are paired by (fold, seed) (Wilcoxon signed-rank with a Hodges-Lehmann interval), else the seed means by fold (paired t-test with a t-interval).
       folds:
         type: array
         items: {type: string}

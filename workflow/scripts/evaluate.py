@@ -12,6 +12,7 @@ from endodepth.rule_log import log_to
 
 log_to(snakemake.log[0], f"evaluation of fold {snakemake.wildcards.patient}")
 per_frame = pd.concat([pd.read_parquet(path) for path in snakemake.input], ignore_index=True)
+per_frame.insert(0, "seed", snakemake.params.seed)
 per_frame.insert(0, "method", snakemake.params.method)
 per_frame.insert(0, "fold", f"fold_{snakemake.wildcards.patient}")
 with atomic_path(snakemake.output.per_frame) as path:

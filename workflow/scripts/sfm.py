@@ -13,7 +13,7 @@ log_to(snakemake.log[0], f"SfM of {folder}", stderr=True)
 with exclusive_job(snakemake.output.model):
     undistorted = read_undistorted(folder)
     quality = reconstruct(
-        snakemake.input.features,
+        snakemake.input.matches,
         undistorted.images,
         undistorted.image_names(),
         snakemake.output.model,

@@ -1,17 +1,21 @@
-"""The study across folds and methods (paper, "Cross-patient Study", "Comparison Study" and
-"Ablation Study"): Table I, the cross-patient table, paired Wilcoxon tests, Fig. 4a, Fig. 4b and
+"""The study across folds, methods and seeds (paper, "Cross-patient Study", "Comparison Study"
+and "Ablation Study"): Table I, the comparisons, the cross-patient table, Fig. 4a, Fig. 4b and
 the qualitative Fig. 3.
 
-Input: the per-frame tables of every (fold, method) (``eval_per_frame.parquet``, columns
-``fold, method`` then :data:`endodepth.evaluation.fold.FRAME_COLUMNS`) concatenated into one
-table. A fold's score is the mean of its per-frame values over all its test frames (all test
-videos together); Table I then averages the folds, so that every fold weighs the same whatever
-its number of frames. A fold without CT or dense-truth rows gets NaN there, never an error.
+Input: the per-frame tables of every run (fold, method, seed: ``eval_per_frame.parquet``,
+columns ``fold, method, seed`` then :data:`endodepth.evaluation.fold.FRAME_COLUMNS`)
+concatenated into one table. The training run is the unit (docs/protocol.md): a run's score is
+the mean of its per-frame values over all its test frames (:func:`run_table`), a fold's score
+the mean of its runs' (seeds, :func:`fold_table`), and Table I gives each method's mean over
+folds with a t interval over folds (:func:`table_1`), so that every fold weighs the same
+whatever its number of frames. The study's claims are compared at the level of runs and
+corrected together with Holm (:func:`comparisons_table`). Per-frame values are detail (the box
+plots); they are never tested. A fold without CT or dense-truth rows gets NaN there.
 """
 
 from __future__ import annotations
 
-from itertools import combinations
+from dataclasses import asdict
 from pathlib import Path
 
 import matplotlib
@@ -21,7 +25,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import trimesh  # noqa: E402
-from scipy.stats import wilcoxon  # noqa: E402
 
 from endodepth.evaluation.fold import FRAME_COLUMNS  # noqa: E402
 from endodepth.evaluation.fusion import fused_models_wide, read_fold_fusions  # noqa: E402
@@ -34,40 +37,54 @@ from endodepth.evaluation.report import (  # noqa: E402
     residual_boxplot,
     surface_near,
 )
+from endodepth.evaluation.statistics import holm, paired_t, signed_rank, t_interval  # noqa: E402
 from endodepth.training_data.sparse_video import load_sparse_video  # noqa: E402
 
 __all__ = [
-    "ALL_FOLDS",
+    "COMPARED",
+    "METRICS",
     "PAPER_METHOD",
     "SFM_REFERENCE",
-    "bootstrap_mean_ci",
+    "comparisons_table",
     "cross_patient_table",
     "ct_per_method_boxplot",
-    "fold_statistic",
+    "fold_table",
     "fused_models_table",
     "methods_per_fold_figure",
     "methods_per_fold_table",
-    "paired_wilcoxon",
     "qualitative_frames",
     "qualitative_rows",
     "qualitative_study_figure",
     "read_per_frame",
     "registered_cloud",
+    "run_table",
+    "runs_figure",
     "study_markdown",
     "table_1",
-    "wilcoxon_table",
-    "wilcoxon_tables",
 ]
 
 PAPER_METHOD = "sfl+dcl"
 SFM_REFERENCE = "sfm"
 """Table I's reference row: the sparse SfM depth itself, scored only at its own points."""
 CT_SCALING = "similarity"
-ALL_FOLDS = "all"
-"""The ``fold`` of a Wilcoxon test over the frames of every fold together."""
-SFM_METRICS = ("abs_rel", "delta_1.25", "delta_1.5625", "delta_1.953125")
-DENSE_METRICS = ("abs_rel", "delta_1.25")
-CT_METRICS = ("residual_mm",)
+RUN_KEYS = ["fold", "method", "seed"]
+METRICS: dict[str, tuple[str, str | None, str]] = {
+    "sfm_abs_rel": ("sfm", None, "abs_rel"),
+    "sfm_delta_1.25": ("sfm", None, "delta_1.25"),
+    "sfm_delta_1.5625": ("sfm", None, "delta_1.5625"),
+    "sfm_delta_1.953125": ("sfm", None, "delta_1.953125"),
+    "dense_truth_abs_rel": ("dense_truth", None, "abs_rel"),
+    "dense_truth_delta_1.25": ("dense_truth", None, "delta_1.25"),
+    "sparse_truth_abs_rel": ("sparse_truth", None, "abs_rel"),
+    "sparse_truth_delta_1.25": ("sparse_truth", None, "delta_1.25"),
+    "ct_residual_mm": ("ct", CT_SCALING, "residual_mm"),
+    "ct_tre_mm": ("ct", CT_SCALING, "tre_mm"),
+}
+"""A run's scores: column -> (evaluation, scaling, metric) of the per-frame rows it averages;
+scaling None is the study's (``study.scaling``)."""
+COMPARED = ("sfm_abs_rel", "dense_truth_abs_rel", "ct_residual_mm")
+"""The scores the study's comparisons test (the paper's Table I, walls and CT)."""
+COMPARISON_COLUMNS = ["a", "b", "metric", "test", "n", "estimate", "low", "high", "p_value"]
 FUSION_METRICS = (
     "accuracy_mean_mm",
     "accuracy_p95_mm",
@@ -78,37 +95,160 @@ FUSION_METRICS = (
 )
 SFM_ONLY_MODEL = "sfm_reference"
 """The fused-model table's reference: the SfM-only mesh of the same video."""
-BOOTSTRAP_BLOCK = 1000
 MISSING = "–"
-WILCOXON_COLUMNS = [
-    "fold",
-    "evaluation",
-    "scaling",
-    "metric",
-    "method_a",
-    "method_b",
-    "n",
-    "median_a",
-    "median_b",
-    "mean_difference",
-    "ci_low",
-    "ci_high",
-    "statistic",
-    "p_value",
-]
 
 
-def read_per_frame(path: str | Path, fold: str, method: str) -> pd.DataFrame:
-    """The per-frame table of one (fold, method), with its ``fold`` and ``method`` columns.
+def read_per_frame(path: str | Path, fold: str, method: str, seed: int = 0) -> pd.DataFrame:
+    """The per-frame table of one run (fold, method, seed), with its ``fold``, ``method`` and
+    ``seed`` columns.
 
-    A table that names another fold or method is an error (a wrong path in the rule)."""
+    A table that names another fold, method or seed is an error (a wrong path in the rule)."""
     table = pd.read_parquet(path)
-    for column, value in (("fold", fold), ("method", method)):
+    for column, value in (("fold", fold), ("method", method), ("seed", seed)):
         if column in table and len(table) and set(table[column]) != {value}:
             raise ValueError(
                 f"{path}: column {column} holds {sorted(set(table[column]))}, expected {value}"
             )
-    return table[FRAME_COLUMNS].assign(fold=fold, method=method)[["fold", "method", *FRAME_COLUMNS]]
+    labelled = table[FRAME_COLUMNS].assign(fold=fold, method=method, seed=seed)
+    return labelled[[*RUN_KEYS, *FRAME_COLUMNS]]
+
+
+def run_table(per_frame: pd.DataFrame, scaling: str = "depth_scaling") -> pd.DataFrame:
+    """One row per run (``fold, method, seed``, in order of appearance): the mean over the run's
+    frames of each of :data:`METRICS` (``scaling``: how the predictions were scaled for the
+    SfM, dense-truth and sparse-truth errors), NaN where the run has no such rows."""
+    runs = per_frame[RUN_KEYS].drop_duplicates().reset_index(drop=True)
+    keyed = per_frame.set_index(["evaluation", "scaling", "metric"]).sort_index()
+    for column, (evaluation, metric_scaling, metric) in METRICS.items():
+        key = (evaluation, metric_scaling or scaling, metric)
+        rows = keyed.loc[[key]] if key in keyed.index else keyed.iloc[:0]
+        means = rows.groupby(RUN_KEYS)["value"].mean()
+        runs[column] = means.reindex(pd.MultiIndex.from_frame(runs[RUN_KEYS])).to_numpy()
+    return runs
+
+
+def fold_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per (fold, method): the mean over its seeds of each metric, ``seeds`` and, for
+    :data:`COMPARED`, ``<metric>_seed_sd``, the standard deviation over its seeds (NaN for one
+    seed): how far a run moves from seed to seed."""
+    grouped = runs.groupby(["fold", "method"], sort=False)
+    folds = grouped[list(METRICS)].mean()
+    folds.insert(0, "seeds", grouped.size())
+    for column in COMPARED:
+        folds[f"{column}_seed_sd"] = grouped[column].std()
+    return folds.reset_index()
+
+
+def table_1(runs: pd.DataFrame, level: float = 0.95) -> pd.DataFrame:
+    """Paper Table I (evaluation against SfM) with the dense-truth, sparse-truth and CT scores.
+
+    One row per method (in order of appearance): for each of :data:`METRICS` the mean over
+    folds of the fold's score (:func:`fold_table`) with ``<metric>_low``, ``<metric>_high``,
+    its ``level`` t interval over folds, and ``<metric>_folds``, the folds with a value; for
+    :data:`COMPARED` also ``<metric>_seed_sd``, the mean over folds of the seed standard
+    deviation (NaN with one seed), beside which a difference between methods is read;
+    ``seeds``: the most seeds of a fold. The :data:`SFM_REFERENCE` row has sparse-truth values
+    only.
+    """
+    folds = fold_table(runs)
+    rows = []
+    for method, group in folds.groupby("method", sort=False):
+        row: dict[str, object] = {"method": method, "seeds": int(group["seeds"].max())}
+        for column in METRICS:
+            values = group[column].dropna().to_numpy()
+            mean, low, high = t_interval(values, level)
+            row |= {column: mean, f"{column}_low": low, f"{column}_high": high}
+            row[f"{column}_folds"] = len(values)
+        for column in COMPARED:
+            row[f"{column}_seed_sd"] = group[f"{column}_seed_sd"].mean()
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def comparisons_table(
+    runs: pd.DataFrame, pairs: list[tuple[str, str]], level: float = 0.95
+) -> pd.DataFrame:
+    """The study's claims: each pair ``(a, b)`` of ``pairs`` on each of :data:`COMPARED`, one
+    family whose p-values are adjusted together with Holm (``p_holm``).
+
+    Where both methods have the same two or more seeds in every fold, the runs are paired by
+    (fold, seed) and the differences a - b tested with the Wilcoxon signed-rank test, with
+    the Hodges-Lehmann estimate and interval (:func:`endodepth.evaluation.statistics.signed_rank`);
+    otherwise the seed means of each fold are paired and tested with a paired t-test, with the
+    t interval of the mean difference (:func:`endodepth.evaluation.statistics.paired_t`). Each
+    row: ``a, b, metric, test, n`` (pairs), ``estimate, low, high`` (of the tested quantity),
+    ``p_value, p_holm``, and ``seed_sd_a``, ``seed_sd_b`` (:func:`table_1`'s seed spread).
+    """
+    folds = fold_table(runs)
+    rows = []
+    for a, b in pairs:
+        by_seed = _seeded_pairs(runs, a, b)
+        for column in COMPARED:
+            if by_seed is not None:
+                differences = (by_seed[f"{column}_a"] - by_seed[f"{column}_b"]).dropna()
+                test = signed_rank(differences.to_numpy(), level)
+            else:
+                wide = folds.pivot(index="fold", columns="method", values=column)
+                differences = (wide[a] - wide[b]).dropna()
+                test = paired_t(differences.to_numpy(), level)
+            spread = folds.groupby("method")[f"{column}_seed_sd"].mean()
+            rows.append(
+                {"a": a, "b": b, "metric": column}
+                | asdict(test)
+                | {"seed_sd_a": spread.get(a, np.nan), "seed_sd_b": spread.get(b, np.nan)}
+            )
+    table = pd.DataFrame(rows, columns=[*COMPARISON_COLUMNS, "seed_sd_a", "seed_sd_b"])
+    table.insert(table.columns.get_loc("p_value") + 1, "p_holm", holm(table["p_value"]))
+    return table
+
+
+def _seeded_pairs(runs: pd.DataFrame, a: str, b: str) -> pd.DataFrame | None:
+    """The runs of ``a`` and ``b`` joined on (fold, seed), or None unless both have the same
+    two or more seeds in every fold."""
+    first = runs[runs["method"] == a].set_index(["fold", "seed"])[list(COMPARED)]
+    second = runs[runs["method"] == b].set_index(["fold", "seed"])[list(COMPARED)]
+    seeds = first.groupby(level="fold").size()
+    if set(first.index) != set(second.index) or first.empty or seeds.min() < 2:
+        return None
+    return first.add_suffix("_a").join(second.add_suffix("_b")).reset_index()
+
+
+def cross_patient_table(
+    runs: pd.DataFrame,
+    method: str = PAPER_METHOD,
+    max_abs_rel: float = 0.15,
+    min_delta: float = 0.80,
+    level: float = 0.95,
+) -> pd.DataFrame:
+    """The paper's Cross-patient Study for one method: one row per fold (test patient), the
+    fold's scores (seed means, :func:`fold_table`) of SfM abs_rel and delta_1.25, dense-truth
+    abs_rel, the CT residual and TRE (mm), its ``seeds``, and the bars ``sfm_abs_rel_ok``
+    (abs_rel <= ``max_abs_rel``) and ``sfm_delta_1.25_ok`` (delta_1.25 >= ``min_delta``). Then
+    the rows ``mean``, ``low``, ``high`` (its ``level`` t interval over folds), ``min`` and
+    ``max`` of the score columns (seeds and bars left empty there).
+    """
+    scores = ["sfm_abs_rel", "sfm_delta_1.25", "dense_truth_abs_rel", "ct_residual_mm", "ct_tre_mm"]
+    folds = fold_table(runs)
+    folds = folds[folds["method"] == method].set_index("fold")[["seeds", *scores]]
+    folds["seeds"] = folds["seeds"].astype("Int64")
+    for column, passed in [
+        ("sfm_abs_rel_ok", folds["sfm_abs_rel"] <= max_abs_rel),
+        ("sfm_delta_1.25_ok", folds["sfm_delta_1.25"] >= min_delta),
+    ]:
+        score = column.removesuffix("_ok")
+        folds[column] = passed.astype("boolean").mask(folds[score].isna())
+    intervals = {column: t_interval(folds[column].dropna().to_numpy(), level) for column in scores}
+    summary = pd.DataFrame(
+        {
+            "mean": {c: intervals[c][0] for c in scores},
+            "low": {c: intervals[c][1] for c in scores},
+            "high": {c: intervals[c][2] for c in scores},
+            "min": folds[scores].min(),
+            "max": folds[scores].max(),
+        }
+    ).T
+    table = pd.concat([folds.rename_axis("fold"), summary.rename_axis("fold")])
+    return table.reset_index()[["fold", *folds.columns]]
 
 
 def _rows(per_frame: pd.DataFrame, evaluation: str, scaling: str, metric: str) -> pd.DataFrame:
@@ -117,98 +257,6 @@ def _rows(per_frame: pd.DataFrame, evaluation: str, scaling: str, metric: str) -
         & (per_frame["scaling"] == scaling)
         & (per_frame["metric"] == metric)
     ]
-
-
-def fold_statistic(
-    per_frame: pd.DataFrame, evaluation: str, scaling: str, metric: str, statistic: str = "mean"
-) -> pd.Series:
-    """Each (method, fold)'s ``statistic`` (a pandas aggregation: mean, median, count) of one
-    metric over the fold's frames: index ``(method, fold)`` of every pair in ``per_frame``, in
-    their order, NaN where the fold has no such row."""
-    pairs = pd.MultiIndex.from_frame(per_frame[["method", "fold"]].drop_duplicates())
-    rows = _rows(per_frame, evaluation, scaling, metric)
-    return rows.groupby(["method", "fold"])["value"].agg(statistic).reindex(pairs)
-
-
-def table_1(per_frame: pd.DataFrame, scaling: str = "depth_scaling") -> pd.DataFrame:
-    """Paper Table I (evaluation against SfM) with the dense-truth and CT scores beside it.
-
-    One row per method (in order of appearance): the mean over folds of each fold's per-frame
-    mean of SfM abs_rel and the threshold tests sigma = 1.25, 1.25^2, 1.25^3 (``scaling``: how
-    the prediction's scale is set), of the dense-truth and sparse-truth (true depth at the SfM
-    points) abs_rel and delta_1.25 (same scaling) and of the CT residual (mm, Fig. 4);
-    ``<column>_std`` the standard deviation across folds (NaN for one fold) and
-    ``<evaluation>_folds`` the number of folds with values. The :data:`SFM_REFERENCE` row has
-    sparse-truth values only.
-    """
-    blocks = [
-        ("sfm", scaling, SFM_METRICS),
-        ("dense_truth", scaling, DENSE_METRICS),
-        ("sparse_truth", scaling, DENSE_METRICS),
-    ]
-    columns = {}
-    for evaluation, block_scaling, metrics in [*blocks, ("ct", CT_SCALING, CT_METRICS)]:
-        by_method = {
-            metric: fold_statistic(per_frame, evaluation, block_scaling, metric).groupby(
-                level="method", sort=False
-            )
-            for metric in metrics
-        }
-        for metric, folds in by_method.items():
-            columns[f"{evaluation}_{metric}"] = folds.mean()
-            columns[f"{evaluation}_{metric}_std"] = folds.std()
-        columns[f"{evaluation}_folds"] = by_method[metrics[0]].count()
-    return pd.DataFrame(columns).rename_axis("method").reset_index()
-
-
-def cross_patient_table(
-    per_frame: pd.DataFrame,
-    method: str = PAPER_METHOD,
-    scaling: str = "depth_scaling",
-    max_abs_rel: float = 0.15,
-    min_delta: float = 0.80,
-) -> pd.DataFrame:
-    """The paper's Cross-patient Study for one method: one row per fold (test patient).
-
-    Columns: per-frame means of SfM abs_rel and delta_1.25 and of dense-truth abs_rel
-    (``scaling``), the CT residual's mean and median (mm, Fig. 4a), the mean TRE (mm), the SfM
-    and CT frame counts, and the bars ``sfm_abs_rel_ok`` (abs_rel <= ``max_abs_rel``) and
-    ``sfm_delta_1.25_ok`` (delta_1.25 >= ``min_delta``). Then the rows ``mean``, ``std``,
-    ``min``, ``max`` across folds of the score columns (counts and bars left empty there).
-    """
-    rows = per_frame[per_frame["method"] == method]
-
-    def of(evaluation: str, block_scaling: str, metric: str, statistic: str = "mean"):
-        values = fold_statistic(rows, evaluation, block_scaling, metric, statistic)
-        return values.droplevel("method")
-
-    scores = pd.DataFrame(
-        {
-            "sfm_abs_rel": of("sfm", scaling, "abs_rel"),
-            "sfm_delta_1.25": of("sfm", scaling, "delta_1.25"),
-            "dense_truth_abs_rel": of("dense_truth", scaling, "abs_rel"),
-            "ct_residual_mm_mean": of("ct", CT_SCALING, "residual_mm"),
-            "ct_residual_mm_median": of("ct", CT_SCALING, "residual_mm", "median"),
-            "ct_tre_mm_mean": of("ct", CT_SCALING, "tre_mm"),
-        }
-    )
-    counts = pd.DataFrame(
-        {
-            "sfm_frames": of("sfm", scaling, "abs_rel", "count"),
-            "ct_frames": of("ct", CT_SCALING, "residual_mm", "count"),
-        }
-    )
-    bars = pd.DataFrame(
-        {
-            "sfm_abs_rel_ok": scores["sfm_abs_rel"] <= max_abs_rel,
-            "sfm_delta_1.25_ok": scores["sfm_delta_1.25"] >= min_delta,
-        }
-    )
-    folds = pd.concat(
-        [scores, counts.fillna(0).astype("Int64"), bars.astype("boolean")], axis=1
-    ).rename_axis("fold")
-    summary = scores.agg(["mean", "std", "min", "max"]).rename_axis("fold")
-    return pd.concat([folds, summary]).reset_index()[["fold", *folds.columns]]
 
 
 def fused_models_table(
@@ -254,52 +302,47 @@ def fused_models_table(
     return pd.concat([wide, pd.DataFrame(summary_rows)], ignore_index=True)[[*columns, *bars]]
 
 
-def methods_per_fold_table(
-    per_frame: pd.DataFrame, method: str = PAPER_METHOD, scaling: str = "depth_scaling"
-) -> pd.DataFrame:
+def methods_per_fold_table(runs: pd.DataFrame, method: str = PAPER_METHOD) -> pd.DataFrame:
     """Every method on every fold: the comparison of Table I before the mean over folds.
 
-    One row per (fold, method), in the order of ``per_frame``: the fold's per-frame means of
-    SfM abs_rel and delta_1.25 and dense-truth abs_rel (``scaling``) and the CT residual (mm),
-    and ``sfm_abs_rel_ratio``, ``method``'s SfM abs_rel over the row's (at most 0.5 where
-    ``method`` has half the error or less; 1 on its own rows).
+    One row per (fold, method), folds in order: the fold's scores (seed means) of SfM abs_rel
+    and delta_1.25, dense-truth abs_rel and the CT residual (mm), ``seeds``, the seed spread
+    of SfM abs_rel (``sfm_abs_rel_seed_sd``), and ``sfm_abs_rel_ratio``, ``method``'s SfM
+    abs_rel over the row's (at most 0.5 where ``method`` has half the error or less).
     """
-    scores = (
-        pd.DataFrame(
-            {
-                "sfm_abs_rel": fold_statistic(per_frame, "sfm", scaling, "abs_rel"),
-                "sfm_delta_1.25": fold_statistic(per_frame, "sfm", scaling, "delta_1.25"),
-                "dense_truth_abs_rel": fold_statistic(per_frame, "dense_truth", scaling, "abs_rel"),
-                "ct_residual_mm": fold_statistic(per_frame, "ct", CT_SCALING, "residual_mm"),
-            }
-        )
-        .swaplevel()
-        .sort_index(level="fold", sort_remaining=False)
-    )
-    reference = scores["sfm_abs_rel"].xs(method, level="method")
-    ratio = reference.reindex(scores.index.get_level_values("fold")).to_numpy()
-    scores["sfm_abs_rel_ratio"] = ratio / scores["sfm_abs_rel"].to_numpy()
-    return scores.reset_index()[["fold", "method", *scores.columns]]
+    columns = ["seeds", "sfm_abs_rel", "sfm_abs_rel_seed_sd", "sfm_delta_1.25"]
+    columns += ["dense_truth_abs_rel", "ct_residual_mm"]
+    folds = fold_table(runs)
+    order = {fold: i for i, fold in enumerate(dict.fromkeys(folds["fold"]))}
+    folds = folds.sort_values("fold", key=lambda f: f.map(order), kind="stable")
+    reference = folds[folds["method"] == method].set_index("fold")["sfm_abs_rel"]
+    folds["sfm_abs_rel_ratio"] = folds["fold"].map(reference).to_numpy() / folds["sfm_abs_rel"]
+    return folds[["fold", "method", *columns, "sfm_abs_rel_ratio"]].reset_index(drop=True)
 
 
 def methods_per_fold_figure(per_fold: pd.DataFrame, path: Path, max_abs_rel: float = 0.15) -> None:
-    """Grouped bars of :func:`methods_per_fold_table`: each fold's SfM-based abs_rel (left) and
-    CT residual (right, mm) per method, with the cross-patient bar ``max_abs_rel``."""
+    """Grouped bars of :func:`methods_per_fold_table`: each fold's SfM-based abs_rel (left,
+    with the seed standard deviation as an error bar) and CT residual (right, mm) per method,
+    with the cross-patient bar ``max_abs_rel``."""
     folds = list(dict.fromkeys(per_fold["fold"]))
     methods = list(dict.fromkeys(per_fold["method"]))
     table = per_fold.set_index(["fold", "method"])
     width = 0.8 / len(methods)
     figure, axes = plt.subplots(1, 2, figsize=(5 + 1.6 * len(folds), 4))
-    for axis, column, title in (
-        (axes[0], "sfm_abs_rel", "SfM-based abs rel"),
-        (axes[1], "ct_residual_mm", "CT residual (mm)"),
+    for axis, column, spread, title in (
+        (axes[0], "sfm_abs_rel", "sfm_abs_rel_seed_sd", "SfM-based abs rel (bar: seed sd)"),
+        (axes[1], "ct_residual_mm", None, "CT residual (mm)"),
     ):
         for i, method in enumerate(methods):
             values = [table[column].get((fold, method), np.nan) for fold in folds]
+            errors = (
+                [table[spread].get((fold, method), np.nan) for fold in folds] if spread else None
+            )
             axis.bar(
                 np.arange(len(folds)) + (i - (len(methods) - 1) / 2) * width,
                 values,
                 width,
+                yerr=errors,
                 label=method,
             )
         axis.set_xticks(np.arange(len(folds)), [f.removeprefix("fold_") for f in folds])
@@ -309,162 +352,68 @@ def methods_per_fold_figure(per_fold: pd.DataFrame, path: Path, max_abs_rel: flo
         max_abs_rel, color="black", linestyle="--", linewidth=1, label=f"bar {max_abs_rel}"
     )
     axes[0].legend(fontsize=8)
-    figure.suptitle("Every method on every fold (methods_per_fold.csv)")
+    figure.suptitle("Every method on every fold, mean of its seeds (methods_per_fold.csv)")
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
 
 
-def bootstrap_mean_ci(
-    values: np.ndarray, resamples: int = 10000, seed: int = 0, level: float = 0.95
-) -> tuple[float, float]:
-    """Percentile bootstrap confidence interval of the mean of ``values: (N,)``: ``resamples``
-    resamples with replacement drawn by ``numpy.random.default_rng(seed)``."""
-    rng = np.random.default_rng(seed)
-    means = [
-        values[
-            rng.integers(0, len(values), (min(BOOTSTRAP_BLOCK, resamples - start), len(values)))
-        ].mean(axis=1)
-        for start in range(0, resamples, BOOTSTRAP_BLOCK)
-    ]
-    low, high = np.percentile(np.concatenate(means), [50 * (1 - level), 50 * (1 + level)])
-    return float(low), float(high)
-
-
-def paired_wilcoxon(
-    per_frame: pd.DataFrame,
-    fold: str,
-    method_a: str,
-    method_b: str,
-    evaluation: str = "ct",
-    scaling: str = CT_SCALING,
-    metric: str = "residual_mm",
-    resamples: int = 10000,
-    seed: int = 0,
-) -> dict[str, object]:
-    """Paired Wilcoxon signed-rank test of two methods on one fold (paper Fig. 4b: "the
-    difference between the residual errors ... [is] statistically significant (p < .001)"), or
-    on the frames of all folds together when ``fold`` is :data:`ALL_FOLDS`.
-
-    The frames are paired by ``(fold, video, frame)`` (inner join; ``n`` pairs, in that order,
-    so that the row order of ``per_frame`` changes nothing). ``mean_difference``
-    is the mean of a - b, ``ci_low``, ``ci_high`` its 95 % bootstrap interval
-    (:func:`bootstrap_mean_ci`). With fewer than 2 pairs, or a - b zero everywhere, the test
-    has no answer: statistic, p-value (and the interval below 2 pairs) are NaN.
-    """
-
-    keys = ["fold", "video", "frame"]
-
-    def values(method: str) -> pd.DataFrame:
-        rows = _rows(per_frame, evaluation, scaling, metric)
-        rows = rows[rows["method"] == method]
-        if fold != ALL_FOLDS:
-            rows = rows[rows["fold"] == fold]
-        return rows[[*keys, "value"]]
-
-    pairs = (
-        values(method_a)
-        .merge(values(method_b), on=keys, suffixes=("_a", "_b"), validate="one_to_one")
-        .sort_values(keys)
-    )
-    a, b = pairs["value_a"].to_numpy(), pairs["value_b"].to_numpy()
-    difference = a - b
-    ci, statistic, p_value = (np.nan, np.nan), np.nan, np.nan
-    if len(pairs) >= 2:
-        ci = bootstrap_mean_ci(difference, resamples, seed)
-        if np.any(difference != 0):
-            test = wilcoxon(a, b)
-            statistic, p_value = float(test.statistic), float(test.pvalue)
-    return {
-        "fold": fold,
-        "evaluation": evaluation,
-        "scaling": scaling,
-        "metric": metric,
-        "method_a": method_a,
-        "method_b": method_b,
-        "n": len(pairs),
-        "median_a": pairs["value_a"].median(),
-        "median_b": pairs["value_b"].median(),
-        "mean_difference": pd.Series(difference, dtype=float).mean(),
-        "ci_low": ci[0],
-        "ci_high": ci[1],
-        "statistic": statistic,
-        "p_value": p_value,
-    }
-
-
-def wilcoxon_table(
-    per_frame: pd.DataFrame,
-    fold: str,
-    methods: list[str],
-    scaling: str = "depth_scaling",
-    resamples: int = 10000,
-    seed: int = 0,
-) -> pd.DataFrame:
-    """:func:`paired_wilcoxon` of every pair of ``methods`` (in their order: the first is
-    ``method_a`` of its pairs) on one fold, for the CT residual (Fig. 4b), the dense-truth
-    abs_rel (the walls, where the paper sees DCL help most) and the SfM abs_rel (Table I)."""
-    tests = [("ct", CT_SCALING, "residual_mm"), ("dense_truth", scaling, "abs_rel")]
-    tests.append(("sfm", scaling, "abs_rel"))
-    return pd.DataFrame(
-        [
-            paired_wilcoxon(per_frame, fold, a, b, *test, resamples=resamples, seed=seed)
-            for test in tests
-            for a, b in combinations(methods, 2)
-        ],
-        columns=WILCOXON_COLUMNS,
-    )
-
-
-def wilcoxon_tables(
-    per_frame: pd.DataFrame,
-    folds: list[str],
-    methods: list[str],
-    scaling: str = "depth_scaling",
-    resamples: int = 10000,
-    seed: int = 0,
-) -> pd.DataFrame:
-    """:func:`wilcoxon_table` of each of ``folds``, then of all their frames together (fold
-    :data:`ALL_FOLDS`): whether a difference between two methods holds across test patients."""
-    return pd.concat(
-        [
-            wilcoxon_table(per_frame, fold, methods, scaling, resamples, seed)
-            for fold in [*folds, ALL_FOLDS]
-        ],
-        ignore_index=True,
-    )
+def runs_figure(runs: pd.DataFrame, table: pd.DataFrame, path: Path) -> None:
+    """Every run of the study, the unit of its statistics: for each of :data:`COMPARED`, one dot
+    per run (fold and seed) of each method, coloured by fold, beside the method's mean over
+    folds with its t interval (:func:`table_1`)."""
+    methods = list(dict.fromkeys(runs["method"]))
+    folds = list(dict.fromkeys(runs["fold"]))
+    colours = plt.get_cmap("tab10")
+    figure, axes = plt.subplots(1, len(COMPARED), figsize=(4.2 * len(COMPARED), 4))
+    intervals = table.set_index("method")
+    for axis, column in zip(axes, COMPARED, strict=True):
+        for i, method in enumerate(methods):
+            for f, fold in enumerate(folds):
+                values = runs.loc[(runs["method"] == method) & (runs["fold"] == fold), column]
+                offsets = i - 0.25 + 0.5 * (f + 0.5) / len(folds) + np.zeros(len(values))
+                label = fold.removeprefix("fold_") if i == 0 else None
+                axis.scatter(offsets, values, s=14, color=colours(f % 10), label=label, zorder=3)
+            if method in intervals.index and pd.notna(intervals.loc[method, column]):
+                mean = intervals.loc[method, column]
+                low, high = (
+                    intervals.loc[method, f"{column}_low"],
+                    intervals.loc[method, f"{column}_high"],
+                )
+                axis.errorbar(
+                    i + 0.33,
+                    mean,
+                    yerr=[[mean - low], [high - mean]] if pd.notna(low) else None,
+                    fmt="D",
+                    color="black",
+                    capsize=4,
+                    zorder=4,
+                )
+        axis.set_xticks(range(len(methods)), methods, rotation=20, fontsize=8)
+        axis.set_title(column)
+    axes[0].legend(title="test patient", fontsize=7)
+    figure.suptitle("Every run (dots: fold and seed; diamond: mean over folds, 95 % t interval)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
 
 
 def ct_per_method_boxplot(
-    per_frame: pd.DataFrame,
-    fold: str,
-    methods: list[str],
-    tests: pd.DataFrame,
-    path: Path,
-    reference: str = PAPER_METHOD,
+    per_frame: pd.DataFrame, fold: str, methods: list[str], path: Path
 ) -> None:
     """Paper Fig. 4b: box plots of the per-frame CT residual (mm) of each method on one fold,
-    each labelled with the p-value of its paired Wilcoxon test against ``reference`` (from
-    ``tests``, :func:`wilcoxon_table`). Methods without CT rows there get no box."""
+    seed 0 (detail: the frames are not tested, :func:`comparisons_table` tests the runs).
+    Methods without CT rows there get no box."""
     residuals = _rows(per_frame, "ct", CT_SCALING, "residual_mm")
-    residuals = residuals[residuals["fold"] == fold]
-    ct_tests = tests[
-        (tests["fold"] == fold) & (tests["evaluation"] == "ct") & (tests["metric"] == "residual_mm")
-    ]
+    residuals = residuals[(residuals["fold"] == fold) & (residuals["seed"] == 0)]
     labels, values = [], []
     for method in methods:
         method_values = residuals.loc[residuals["method"] == method, "value"].to_numpy()
-        if not len(method_values):
-            continue
-        pair = ct_tests[
-            ((ct_tests["method_a"] == reference) & (ct_tests["method_b"] == method))
-            | ((ct_tests["method_a"] == method) & (ct_tests["method_b"] == reference))
-        ]
-        note = "reference" if method == reference else f"p = {pair['p_value'].iloc[0]:.1e}"
-        labels.append(f"{method}\n{note}")
-        values.append(method_values)
+        if len(method_values):
+            labels.append(f"{method}\nmedian {np.median(method_values):.3f}")
+            values.append(method_values)
     patient = fold.removeprefix("fold_")
-    xlabel = f"method, test patient {patient}\n(p: paired Wilcoxon test vs {reference})"
+    xlabel = f"method, test patient {patient}, seed 0 (per-frame detail)"
     residual_boxplot(values, labels, xlabel, "CT-based evaluation per method", path, 1.6)
 
 
@@ -571,15 +520,21 @@ def _cells(table: pd.DataFrame) -> pd.DataFrame:
     return table.astype(object).where(table.notna(), MISSING)
 
 
-def _mean_and_std(table: pd.DataFrame) -> pd.DataFrame:
-    """Table I for the Markdown: each ``X`` with its ``X_std`` as one cell "mean ± std"."""
-    shown = table.drop(columns=[c for c in table if c.endswith("_std")])
-    for column in shown:
-        if f"{column}_std" in table:
-            shown[column] = [
-                MISSING if pd.isna(m) else f"{m:.3f}" if pd.isna(s) else f"{m:.3f} ± {s:.3f}"
-                for m, s in zip(table[column], table[f"{column}_std"], strict=True)
-            ]
+def _with_intervals(table: pd.DataFrame) -> pd.DataFrame:
+    """Table I for the Markdown: each score ``X`` with its ``X_low``, ``X_high`` as one cell
+    "mean [low, high]" (the interval left out where there is none); counts dropped."""
+    shown = table[["method", "seeds", *METRICS]].copy()
+    for column in METRICS:
+        shown[column] = [
+            MISSING
+            if pd.isna(m)
+            else f"{m:.3f}"
+            if pd.isna(lo)
+            else f"{m:.3f} [{lo:.3f}, {hi:.3f}]"
+            for m, lo, hi in zip(
+                table[column], table[f"{column}_low"], table[f"{column}_high"], strict=True
+            )
+        ]
     return shown
 
 
@@ -607,8 +562,8 @@ def _fused_section(fused: pd.DataFrame | None, method: str) -> list[str]:
 
 def study_markdown(
     table: pd.DataFrame,
+    comparisons: pd.DataFrame,
     cross_patient: pd.DataFrame,
-    tests: pd.DataFrame,
     per_fold: pd.DataFrame,
     figures: dict[str, str],
     method: str = PAPER_METHOD,
@@ -616,30 +571,36 @@ def study_markdown(
     fused: pd.DataFrame | None = None,
     fused_method: str = PAPER_METHOD,
 ) -> str:
-    """The text of ``results/study/study.md``: Table I, the cross-patient table, every method
-    on every fold, the Wilcoxon tests (p-values in scientific notation), the fused models (:func:`fused_models_table`,
-    with a link to each video's ``figure.png``) and links to the figures (``{title: file
-    name}``). ``fused_method``: the method the fused models come from."""
-    tests = tests.assign(p_value=[f"{p:.2e}" if pd.notna(p) else MISSING for p in tests["p_value"]])
+    """The text of the study's ``study.md``: Table I with intervals over folds, the
+    comparisons (the study's claims, Holm-adjusted), the cross-patient table, every method on
+    every fold, the fused models (:func:`fused_models_table`, with a link to each video's
+    ``figure.png``) and links to the figures (``{title: file name}``). ``fused_method``: the
+    method the fused models come from."""
+    shown = comparisons.assign(
+        p_value=[f"{p:.2g}" if pd.notna(p) else MISSING for p in comparisons["p_value"]],
+        p_holm=[f"{p:.2g}" if pd.notna(p) else MISSING for p in comparisons["p_holm"]],
+    )
     parts = [
-        "# Study across folds and methods",
-        "Made by the `study` rule from `results/fold_*/**/eval_per_frame.parquet`; the same "
-        "numbers are in the CSV files beside this one.",
-        f"## Table I (table_1.csv): mean ± std across folds, scaling: {scaling}",
-        "Each fold's score is the mean over its test frames; `*_folds`: folds with values. "
+        "# Study across folds, methods and seeds",
+        "Made by the `study` rule from the `eval_per_frame.parquet` of every run; the same "
+        "numbers are in the CSV files beside this one (runs.csv: every run's scores). A run "
+        "(fold, method, seed) is the unit: its frames are averaged first, a fold's score is "
+        "the mean of its seeds', and intervals are over folds (docs/protocol.md).",
+        f"## Table I (table_1.csv): mean over folds [95 % t interval], scaling: {scaling}",
         "`sparse_truth`: the true depth at the SfM points only; the row `sfm` is the sparse SfM "
-        "depth itself, which only those columns can score.",
-        _markdown(_cells(_mean_and_std(table))),
+        "depth itself, which only those columns can score. The seed spread (`*_seed_sd`, "
+        "the standard deviation over seeds within a fold) is in table_1.csv.",
+        _markdown(_cells(_with_intervals(table))),
+        "## Comparisons (comparisons.csv): the study's claims, one family, Holm-adjusted",
+        "estimate = a - b: the Hodges-Lehmann estimate over (fold, seed) pairs with a Wilcoxon "
+        "signed-rank test, or the mean over folds with a paired t-test; [low, high] its 95 % "
+        "interval; seed_sd: the seed spread of each method, beside which a difference is read.",
+        _markdown(_cells(shown)),
         f"## Cross-patient study (cross_patient.csv): {method}",
         _markdown(_cells(cross_patient)),
         "## Every method on every fold (methods_per_fold.csv)",
         f"`sfm_abs_rel_ratio`: {method}'s SfM abs_rel over the row's.",
         _markdown(_cells(per_fold)),
-        "## Paired Wilcoxon signed-rank tests (wilcoxon.csv)",
-        "On each fold, then on the frames of all folds together (fold `all`); frames paired by "
-        "(fold, video, frame); mean_difference = a - b with its 95 % bootstrap interval "
-        "[ci_low, ci_high].",
-        _markdown(_cells(tests)),
         *_fused_section(fused, fused_method),
         "## Figures",
         "\n\n".join(f"![{title}]({name})" for title, name in figures.items()),

@@ -8,9 +8,10 @@ camera fixed to the calibration (no refinement of focal length, principal point 
 parameters). COLMAP puts pixel centres at +0.5, the library at 0 (OpenCV): the conversion happens
 only here, in :func:`colmap_camera_params` and :func:`read_model`.
 
-Two steps, two rules: :func:`extract_features` writes the SIFT features of the frames into a
-COLMAP database (rule ``sfm_features``, on every thread), :func:`reconstruct` matches and maps
-them and checks the result (rule ``sfm``); :func:`reconstruct_frames` runs both.
+Three steps, three rules: :func:`extract_features` writes the SIFT features of the frames into
+a COLMAP database (rule ``sfm_features``, on every thread), :func:`match_features` matches
+them (rule ``sfm_matches``, on every thread), :func:`reconstruct` maps the matches and checks
+the result (rule ``sfm``); :func:`reconstruct_frames` runs all three.
 
 Checks that change what goes on: every frame of every model is checked
 (:mod:`endodepth.training_data.sfm_checks`): a frame with too few inlier observations or a high
@@ -37,16 +38,19 @@ finish them, matching and two-view verification vary with the order in which the
 the pairs (verification draws its RANSAC samples from per-thread generators), and mapping varies
 even on an identical database (docs/training-data.md; ``bench/sfm_determinism.py`` compares the
 modes). The deterministic mode imports the images in frame order before extraction (their ids
-are then fixed and extraction gives the same features on any number of threads), runs matching
-and mapping on one thread and seeds the verification RANSAC with ``seed``.
+are then fixed and extraction gives the same features on any number of threads), matches fixed
+runs of pairs in processes of one thread each (the same matches on any number of threads),
+seeds the verification RANSAC with ``seed`` and maps on one thread.
 """
 
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import shutil
+import sqlite3
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar
@@ -70,12 +74,15 @@ __all__ = [
     "SfmModel",
     "SfmOptions",
     "QUALITY_FAILURE_ACTIONS",
+    "CAMERA_KEYS",
     "RETRY_KEYS",
     "attempt_plan",
+    "camera_section",
     "check_chosen",
     "colmap_camera_params",
     "extract_features",
     "feature_mask",
+    "match_features",
     "feature_scale",
     "model_quality",
     "normalise_contrast",
@@ -100,6 +107,9 @@ global positioning, then bundle adjustment)."""
 RETRY_KEYS = ("mapper", "tracks_per_view", "min_num_matches", "seed")
 """The options a retry (``sfm.retries``) may change: those of mapping, which runs again on the
 same matches."""
+
+CAMERA_KEYS = ("first_octave", "clahe_clip_limit", "max_image_size", "peak_threshold")
+"""SfM options a camera sheet row may set for its videos (they depend on the camera)."""
 
 QUALITY_FAILURE_ACTIONS = ("warn", "stop")
 """``on_quality_failure``: go on with the problems in the quality table, or stop the job."""
@@ -200,6 +210,13 @@ class SfmModel:
 
 SEGMENTS_FOLDER = "segments"
 """Sub-folder of an SfM output folder holding the segments after the first (``segments/<s>/``)."""
+
+
+def camera_section(section: dict, camera_row) -> dict:
+    """Config section ``sfm`` for the videos of one camera: the row's (camera sheet) own values
+    of :data:`CAMERA_KEYS` laid over ``section``; an absent or empty cell keeps the config's."""
+    own = {key: camera_row[key] for key in CAMERA_KEYS if camera_row.get(key) is not None}
+    return section | own
 
 
 def colmap_camera_params(K: np.ndarray) -> list[float]:
@@ -314,20 +331,86 @@ def _extract(
 
 
 def _match(database: Path, options: SfmOptions, threads: int) -> None:
-    matching = pycolmap.FeatureMatchingOptions()
-    matching.num_threads = threads
+    """Sequential matching with two-view verification of the images of ``database``.
+
+    Deterministic mode: the sequential pairs are split into ``threads`` runs of consecutive
+    pairs, each matched on one thread in a process of its own on a copy of the database, and
+    the matches merged back. A pair's matches and verification do not depend on the process or
+    on the other pairs it matched (COLMAP's one-thread matcher, RANSAC seeded per estimate), so
+    the database is the one-thread one on any number of threads; COLMAP's own threads share
+    the pairs out as they finish and change the matches from run to run. Otherwise COLMAP's
+    matcher runs on ``threads`` threads.
+    """
     pairing = pycolmap.SequentialPairingOptions()
     pairing.overlap = options.overlap
     pairing.quadratic_overlap = options.quadratic_overlap
-    verification = pycolmap.TwoViewGeometryOptions()
-    verification.ransac.random_seed = options.seed
-    pycolmap.match_sequential(
+    if not options.deterministic:
+        pycolmap.match_sequential(
+            database,
+            matching_options=_matching_options(threads),
+            pairing_options=pairing,
+            verification_options=_verification_options(options),
+            device=pycolmap.Device.cpu,
+        )
+        return
+    with pycolmap.Database.open(database) as opened:
+        names = {image.image_id: image.name for image in opened.read_all_images()}
+        pairs = pycolmap.SequentialPairGenerator(pairing, opened).all_pairs()
+    named = [(names[first], names[second]) for first, second in pairs]
+    chunks = [list(chunk) for chunk in np.array_split(np.arange(len(named)), threads) if len(chunk)]
+    if len(chunks) <= 1:
+        _match_pairs(database, named, options)
+        return
+    parts = [database.with_name(f"{database.stem}.part{k}.db") for k in range(len(chunks))]
+    for part in parts:
+        shutil.copyfile(database, part)
+    with ProcessPoolExecutor(len(chunks), mp_context=multiprocessing.get_context("spawn")) as pool:
+        jobs = [
+            pool.submit(_match_pairs, part, [named[i] for i in chunk], options)
+            for part, chunk in zip(parts, chunks, strict=True)
+        ]
+        for job in jobs:
+            job.result()
+    merged = sqlite3.connect(database)
+    try:
+        for part in parts:
+            merged.execute("ATTACH DATABASE ? AS part", (str(part),))
+            for table in ("matches", "two_view_geometries"):
+                merged.execute(f"INSERT INTO main.{table} SELECT * FROM part.{table}")
+            merged.commit()
+            merged.execute("DETACH DATABASE part")
+    finally:
+        merged.close()  # before the database is renamed: nothing left in a journal
+    for part in parts:
+        part.unlink()
+
+
+def _match_pairs(database: Path, pairs: list[tuple[str, str]], options: SfmOptions) -> None:
+    """Match and verify the image ``pairs`` (names) of ``database`` on one thread."""
+    pair_list = database.with_name(database.name + ".pairs.txt")
+    pair_list.write_text("".join(f"{first} {second}\n" for first, second in pairs))
+    imported = pycolmap.ImportedPairingOptions()
+    imported.match_list_path = str(pair_list)
+    pycolmap.match_image_pairs(
         database,
-        matching_options=matching,
-        pairing_options=pairing,
-        verification_options=verification,
+        matching_options=_matching_options(1),
+        pairing_options=imported,
+        verification_options=_verification_options(options),
         device=pycolmap.Device.cpu,
     )
+    pair_list.unlink()
+
+
+def _matching_options(threads: int) -> pycolmap.FeatureMatchingOptions:
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.num_threads = threads
+    return matching
+
+
+def _verification_options(options: SfmOptions) -> pycolmap.TwoViewGeometryOptions:
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.ransac.random_seed = options.seed
+    return verification
 
 
 def _mapping_options(options: SfmOptions, seed: int, threads: int):
@@ -503,7 +586,44 @@ def extract_features(
             normalise_contrast(
                 Path(image_folder), image_names, options.clahe_clip_limit, feature_folder, threads
             )
+        log.info(
+            "SIFT on %d frames, %d threads: first_octave %d, max_image_size %d, CLAHE clip limit "
+            "%g, peak_threshold %g, max_num_features %d",
+            len(image_names),
+            threads,
+            options.first_octave,
+            options.max_image_size,
+            options.clahe_clip_limit,
+            options.peak_threshold,
+            options.max_num_features,
+        )
+        start = time.perf_counter()
         _extract(work / "database.db", feature_folder, image_names, mask, K, options, threads)
+        seconds = time.perf_counter() - start
+        log.info("features in %.1f s (%.2f frames/s)", seconds, len(image_names) / seconds)
+        (work / "database.db").rename(database)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def match_features(
+    features: str | Path, database: str | Path, options: SfmOptions = SfmOptions(), threads: int = 1
+) -> None:
+    """Sequential matching with two-view verification of the features database ``features``
+    (:func:`extract_features`) into a new database ``database`` (rule ``sfm_matches``): a
+    copy, matched in a work folder beside it and renamed when complete. In the deterministic
+    mode the matches are the same on any number of ``threads`` (:func:`_match`)."""
+    database = Path(database)
+    if database.exists():
+        raise FileExistsError(f"{database} exists already; remove it to match again")
+    work = database.with_name(database.name + ".work")
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    try:
+        shutil.copyfile(features, work / "database.db")
+        start = time.perf_counter()
+        _match(work / "database.db", options, threads)
+        log.info("matches in %.1f s on %d thread(s)", time.perf_counter() - start, threads)
         (work / "database.db").rename(database)
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -518,8 +638,8 @@ def reconstruct(
     threads: int = 1,
     source: str = "video",
 ) -> pd.DataFrame:
-    """Match the features of ``database`` (:func:`extract_features`; a copy is matched), map
-    them, check every model's frames and write the checked model (rule ``sfm``).
+    """Map the matched features of ``database`` (:func:`match_features`; a copy is mapped),
+    check every model's frames and write the checked model (rule ``sfm``).
 
     The attempts of :func:`attempt_plan` map one after the other until one gives a model that
     passes the checks. Each model's frames are checked (``sfm_checks.check_frames``): frames
@@ -533,19 +653,17 @@ def reconstruct(
     mapper, seed, model, models, piece``; a model with no piece left has one row with ``piece``
     -1), the figures of :func:`model_quality` of the piece, ``model_registered`` (the frames
     the mapper registered in the model), ``dropped_frames`` and ``dropped`` (the model's frames
-    that the checks took out and why, on its first row), ``problems``, the wall seconds
-    ``matching_s``, ``mapping_s`` (this attempt) and ``sfm_s`` (all), ``chosen`` and
-    ``segment`` (-1 when not kept). Raises :class:`SfmError` naming ``source`` when the segments
-    hold fewer than ``fail_registered_fraction`` of the frames, or the chosen piece fails the
-    checks with ``on_quality_failure: stop``. ``threads`` is used by matching and mapping
-    unless ``options.deterministic`` asks for one thread there.
+    that the checks took out and why, on each of its rows), ``problems``, the wall seconds
+    ``mapping_s`` (this attempt) and ``sfm_s`` (all attempts), ``chosen`` and ``segment`` (-1
+    when not kept). Raises :class:`SfmError` naming ``source`` when the segments hold fewer
+    than ``fail_registered_fraction`` of the frames, or the chosen piece fails the checks with
+    ``on_quality_failure: stop``. ``threads`` is used by mapping unless
+    ``options.deterministic`` asks for one thread there.
     """
     output_folder = Path(output_folder)
     if output_folder.exists():
         raise FileExistsError(f"{output_folder} exists already; remove it to reconstruct again")
     output_folder.parent.mkdir(parents=True, exist_ok=True)
-    if options.deterministic:
-        threads = 1
     work = output_folder.with_name(output_folder.name + ".work")
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir()
@@ -558,9 +676,7 @@ def reconstruct(
     table = pd.DataFrame(rows)
     candidates = table["piece"] >= 0
     best = max(np.flatnonzero(candidates), key=lambda row: preference(rows[row]), default=-1)
-    table["sfm_s"] = (
-        table["matching_s"].iloc[0] + table.groupby("attempt")["mapping_s"].first().sum()
-    )
+    table["sfm_s"] = table.groupby("attempt")["mapping_s"].first().sum()
     table["chosen"] = np.arange(len(table)) == best
     table["segment"] = segment_rows(table, options.min_segment_frames)
     check_chosen(table, best >= 0, options, source)
@@ -584,20 +700,25 @@ def reconstruct_frames(
     threads: int = 1,
     source: str = "video",
 ) -> pd.DataFrame:
-    """:func:`extract_features` and :func:`reconstruct` in one call, as the two rules run them
-    (features on ``threads`` threads); the quality table gains ``extraction_s``."""
+    """:func:`extract_features`, :func:`match_features` and :func:`reconstruct` in one call, as
+    the three rules run them (features and matches on ``threads`` threads); the quality table
+    gains ``extraction_s`` and ``matching_s``."""
     output_folder = Path(output_folder)
-    database = output_folder.with_name(output_folder.name + ".features.db")
-    start = time.perf_counter()
+    features = output_folder.with_name(output_folder.name + ".features.db")
+    matches = output_folder.with_name(output_folder.name + ".matches.db")
     try:
-        extract_features(image_folder, image_names, mask_path, K, database, options, threads)
+        start = time.perf_counter()
+        extract_features(image_folder, image_names, mask_path, K, features, options, threads)
         extraction_s = time.perf_counter() - start
+        match_features(features, matches, options, threads)
+        matching_s = time.perf_counter() - start - extraction_s
         table = reconstruct(
-            database, image_folder, image_names, output_folder, options, threads, source
+            matches, image_folder, image_names, output_folder, options, threads, source
         )
     finally:
-        database.unlink(missing_ok=True)
-    return table.assign(extraction_s=extraction_s)
+        features.unlink(missing_ok=True)
+        matches.unlink(missing_ok=True)
+    return table.assign(extraction_s=extraction_s, matching_s=matching_s)
 
 
 def _map_and_check(
@@ -612,10 +733,8 @@ def _map_and_check(
     """The quality rows of every attempt and the checked piece of each row."""
     copy = work / "database.db"
     shutil.copyfile(database, copy)
-    start = time.perf_counter()
-    _match(copy, options, threads)
-    matching_s = time.perf_counter() - start
-    log.info("%s: matches in %.1f s", source, matching_s)
+    if options.deterministic:
+        threads = 1  # mapping varies from run to run on more
     scale = feature_scale(*Image.open(image_folder / image_names[0]).size, options.max_image_size)
     rows: list[dict] = []
     pieces: dict[int, pycolmap.Reconstruction] = {}
@@ -625,7 +744,7 @@ def _map_and_check(
         models = _map(copy, image_folder, work / f"attempt{attempt}", attempt_options, threads)
         mapping_s = time.perf_counter() - start
         head = {"attempt": attempt, "mapper": attempt_options.mapper, "seed": attempt_options.seed}
-        head |= {"models": len(models), "matching_s": matching_s, "mapping_s": mapping_s}
+        head |= {"models": len(models), "mapping_s": mapping_s}
         passed = False
         for index, model in sorted(models.items()) or [(-1, pycolmap.Reconstruction())]:
             model_rows = _check_model(model, len(image_names), scale, options)
@@ -701,8 +820,6 @@ def _check_model(
     for index, image_ids in enumerate(checks.pieces):
         checked = piece(model, image_ids)
         row = model_quality(checked, frames, scale) | {"piece": index} | summary
-        if index:
-            row |= {"dropped_frames": 0, "dropped": ""}
         row["problems"] = "; ".join(quality_problems(row, options))
         result.append((row, checked))
     return result
