@@ -20,6 +20,10 @@ Run from the workflow's working directory after the stages ran::
     python bench/training_data_quality.py --sheet config/videos.tsv --out \
         benchmarks/training_data_quality.tsv
 
+Only the development videos (``role: development`` and the validation subjects, docs/protocol.md)
+are scored unless ``--final-evaluation`` is given (a final check of every video's training
+data, which chooses nothing).
+
 Truth is read here only, never by a stage.
 """
 
@@ -31,10 +35,12 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from fold import add_final_evaluation_option
 from scipy.ndimage import map_coordinates
 
 from endodepth.camera import Camera, project_points, undistortion_maps
 from endodepth.evaluation.sfm_reference import path_error_percent
+from endodepth.folds import development_patients
 from endodepth.geometry import invert, project, transform
 from endodepth.synthetic.truth import read_truth
 from endodepth.training_data.calibration import load_calibration
@@ -209,11 +215,15 @@ def main() -> None:
     parser.add_argument("--root", type=Path, default=Path("."), help="workflow working directory")
     parser.add_argument("--sheet", type=Path, default=Path("config/videos.tsv"))
     parser.add_argument("--out", type=Path, default=Path("benchmarks/training_data_quality.tsv"))
+    parser.add_argument("--validation", nargs="*", default=["cadaver1"], help="validation subjects")
+    add_final_evaluation_option(parser)
     arguments = parser.parse_args()
     sheet = pd.read_csv(
         arguments.root / arguments.sheet, sep="\t", dtype=str, keep_default_na=False
     )
     sheet = sheet[sheet.get("truth", "") != ""]
+    if not arguments.final_evaluation:  # development videos only (docs/protocol.md)
+        sheet = sheet[sheet["patient"].isin(development_patients(sheet, arguments.validation))]
     per_camera = sheet.groupby("camera")["video"].transform("count")
     rows = []
     for (_, row), count in zip(sheet.iterrows(), per_camera, strict=True):

@@ -1,21 +1,25 @@
-"""Train the default fold with config overrides and score it on the validation subject only.
+"""Train a development fold with config overrides and score it on its development subjects.
 
     python bench/training_variants.py --out /tmp/variants/base
+    python bench/training_variants.py --out /tmp/variants/dev3 --test dev3
     python bench/training_variants.py --out /tmp/variants/e20 --set training.epochs=20
     python bench/training_variants.py --out /tmp/variants/c24 --set model.first_channels=24
     python bench/training_variants.py --out /tmp/variants/ssim --method photometric-ssim \
         --set training.lr_max=3.0e-4
 
-Runs ``endodepth.learning.training.train`` on the sparse data of the config's first fold (the
-workflow's ``results/videos/{video}/sparse`` folders, so run it after the sparse_data stage),
+Runs ``endodepth.learning.training.train`` on the sparse data of the fold of ``--test`` (a
+development subject, default dev1: its training videos are the sheet's training videos, its
+validation subject the config's; the workflow's ``results/videos/{video}/sparse`` folders, so
+run it after the sparse_data stage),
 the training and model sections of ``--method`` (a key of the config's ``methods``), with each
 ``--set section.key=value`` (sections ``training`` and ``model``, YAML values), on
 ``--threads`` torch threads. Then predicts the fold's **validation** videos and prints one TSV
 row: the options set, the wall time and pairs/s of training, the best epoch's validation loss,
-and the validation videos' SfM-based (depth scaling, eq. 6) and dense-truth (median scaling)
-abs rel and delta < 1.25, the numbers of the ``evaluate_sfm`` and ``evaluate_dense_truth``
-rules. The test patient's videos are never predicted here: settings are chosen on the
-validation subject (docs/training.md, "Tuning protocol").
+and the test and validation videos' SfM-based (depth scaling, eq. 6) and dense-truth (median
+scaling) abs rel and delta < 1.25, the numbers of the ``evaluate_sfm`` and
+``evaluate_dense_truth`` rules. A test patient is refused unless ``--final-evaluation`` is
+given: settings are chosen on development data (docs/protocol.md); the development study
+(``config/development.yaml``) compares candidates over all development folds.
 """
 
 from __future__ import annotations
@@ -28,7 +32,14 @@ from pathlib import Path
 import pandas as pd
 import torch
 import yaml
-from fold import ROOT, first_fold, sparse_folders, video_sheet, with_overrides
+from fold import (
+    ROOT,
+    add_final_evaluation_option,
+    development_only,
+    sparse_folders,
+    video_sheet,
+    with_overrides,
+)
 
 from endodepth.evaluation.fold import (
     DenseTruthOptions,
@@ -37,6 +48,7 @@ from endodepth.evaluation.fold import (
     sfm_evaluation,
 )
 from endodepth.evaluation.prediction import PredictionOptions, load_predictions, predict_video
+from endodepth.folds import fold_videos
 from endodepth.learning.model import ModelOptions, load_model
 from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
 from endodepth.training_data.sparse_video import load_sparse_grid, load_sparse_video
@@ -72,6 +84,8 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], help="section.key=value")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--method", default="sfl+dcl", help="a method of the config's `methods`")
+    parser.add_argument("--test", default="dev1", help="the fold's test subject")
+    add_final_evaluation_option(parser)
     arguments = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     torch.set_num_threads(arguments.threads)
@@ -80,7 +94,8 @@ def main() -> None:
         config[section] |= keys
     config = with_overrides(config, arguments.set)
     options = TrainingOptions.from_config(config["training"])
-    fold = first_fold(config)
+    development_only(config, [arguments.test], arguments.final_evaluation)
+    fold = fold_videos(video_sheet(config), arguments.test, config["folds"]["validation"])
     outputs = TrainingOutputs.in_folder(arguments.out)
     start = time.perf_counter()
     curves = train(
@@ -101,7 +116,7 @@ def main() -> None:
     row["data_wait_share"] = curves["data_wait_share"].mean()
     row["best_val_loss"] = curves["val_loss"].min()
     sheet = video_sheet(config)
-    for name in fold.validation:
+    for name in [*fold.test, *fold.validation]:
         row |= validation_scores(outputs.model, name, sheet.loc[name, "truth"], arguments.out)
     print(pd.DataFrame([row]).to_csv(sep="\t", index=False, float_format="%.4g"), end="")
 
