@@ -112,8 +112,8 @@ sparse_data:
 # bottleneck 4; see config/paper.yaml). Output `disparity` (depth 1 / (0.01 + 9.99 sigmoid),
 # between 0.1 and 100): the paper's linear output and the authors' `abs` let a pixel's depth
 # reach zero, where the Depth Scaling ratio of eq. 6 explodes; with SGD, clipping at norm 1 kept
-# `abs` stable, with Adam (whose steps clipping does not bound) fold patient1's training diverged
-# on a CPU without bf16 (docs/training.md, "The disparity output").
+# `abs` stable, with Adam (whose steps clipping does not bound) a fold's training diverged
+# on a CPU without bf16 (docs/decisions/001-output-activation.md).
 model:
   first_channels: 32
   growth: 12
@@ -122,11 +122,8 @@ model:
   up_layers: [2, 2, 2, 2, 2]
   output: disparity
 
-# Sized to train within ~5 minutes on 2 CPU cores (paper values: config/paper.yaml). Adam
-# instead of the paper's SGD, 10 epochs instead of 30: on the validation subject it scored
-# 0.072 SfM abs rel after 10 epochs against SGD's 0.097 after 30 (a rate of 5e-4 diverged on
-# one fold; docs/training.md, "Adam and 10 epochs"; with the `abs` output 2e-4 did too, on a CPU
-# without bf16: hence `disparity`).
+# Sized for 2 CPU cores (paper values: config/paper.yaml): Adam instead of the paper's SGD, 10
+# epochs instead of 30, chosen on the validation subject (docs/decisions/015-adam-10-epochs.md).
 training:
   seed: 0
   objective: sparse_flow
@@ -164,10 +161,11 @@ training:
   log_every_s: 30
 
 # The methods of the paper's studies (docs/training.md, "Methods"): each replaces these keys of
-# `training` and `model`, with the same number of pairs and epochs. sfl+dcl (the paper's) writes results/fold_{p}/,
-# any other results/fold_{p}/{method}/. The photometric baselines train with Adam and predict
-# a sigmoid disparity, as their authors did, on frames 1-2 apart; their learning rate and
-# frame interval were chosen on the validation subject (docs/training.md, "Methods").
+# `training` and `model`, with the same number of pairs and epochs. sfl+dcl (the paper's) writes
+# results/fold_{p}/, any other results/fold_{p}/{method}/ (and a study's runs
+# results/<study>/fold_{p}/[{method}/][seed{k}/]). The photometric baselines train with Adam and
+# predict a sigmoid disparity, as their authors did, on frames 1-2 apart; their learning rate
+# and frame interval were chosen on the validation subject (docs/decisions/009-photometric-baselines.md).
 methods:
   sfl+dcl: {}
   sfl:

@@ -156,10 +156,11 @@ training:
   log_every_s: 60
 
 # The methods of the paper's studies (docs/training.md, "Methods"): each replaces these keys of
-# `training` and `model`, with the same number of pairs and epochs. sfl+dcl (the paper's) writes results/fold_{p}/,
-# any other results/fold_{p}/{method}/. The photometric baselines train with Adam and predict
-# a sigmoid disparity, as their authors did, on frames 1-2 apart; their learning rate and
-# frame interval were chosen on the validation subject (docs/training.md, "Methods").
+# `training` and `model`, with the same number of pairs and epochs. sfl+dcl (the paper's) writes
+# results/fold_{p}/, any other results/fold_{p}/{method}/ (and a study's runs
+# results/<study>/fold_{p}/[{method}/][seed{k}/]). The photometric baselines train with Adam and
+# predict a sigmoid disparity, as their authors did, on frames 1-2 apart; their learning rate
+# and frame interval were chosen on the validation subject (docs/decisions/009-photometric-baselines.md).
 methods:
   sfl+dcl: {}
   sfl:
@@ -183,7 +184,9 @@ methods:
       frame_interval: [1, 2]
     model: {output: disparity}
 
-# `snakemake --cores 2 study`: every fold, every method (results/study/).
+# `snakemake --cores 2 study`: the study of the test patients (docs/protocol.md): every method
+# on every fold, the ablation with three seeds, all its own runs (results/study/); the
+# comparisons are its claims, corrected together with Holm.
 study:
   name: study
   train_threads: 1

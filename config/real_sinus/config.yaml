@@ -1,6 +1,6 @@
 # Real footage, on top of config/config.yaml: the 35 in-vivo sinus frames of
-# ../shared/data/real_sinus_dev with their known intrinsics and field-of-view mask (README,
-# "Real footage, step by step"):
+# ../shared/data/real_sinus_dev with their known intrinsics and field-of-view mask
+# (docs/training-data.md, "Real footage, step by step"):
 #   snakemake --cores 2 results/inference/<model>/sinus1 --configfile config/real_sinus/config.yaml
 videos: config/real_sinus/videos.tsv
 cameras: config/real_sinus/cameras.tsv
