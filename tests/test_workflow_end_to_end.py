@@ -5,7 +5,8 @@ steps), from `synthesize` to `report`, run as its users run it: ``snakemake --co
 Real components throughout (Open3D rendering, OpenCV calibration, pycolmap SfM, torch training,
 IMLOP registration). Checks eval.csv's contract, the report of the fold, that a second run has
 nothing to do, that a changed evaluation parameter reruns only the evaluation it belongs to, and
-the study of two methods on the fold (a third method added reruns only its own jobs).
+the study of two methods, one with two seeds, in its own folder (a third method added reruns only
+its own jobs).
 """
 
 import re
@@ -145,31 +146,59 @@ def test_changed_evaluation_parameter_reruns_only_that_evaluation(workdir):
     assert scheduled_jobs(dry) == {"evaluate_ct", "evaluate", "report"}
 
 
-def test_study_of_two_methods_trains_only_the_new_method_and_adds_a_third_alone(workdir):
+def test_study_trains_its_own_runs_on_one_thread_and_adds_a_method_alone(workdir):
+    """The study of .test (sfl+dcl with 2 seeds, photometric-ssim) trains its own three runs
+    under results/study/, each on study.train_threads (1) thread, scores them at the level of
+    the run, and a method added later trains only that method's run."""
     dry = snakemake(workdir, "-n", "study")
     assert dry.returncode == 0, dry.stderr[-2000:]
     jobs = {"train", "predict", "evaluate_sfm", "evaluate_dense_truth", "evaluate_ct", "evaluate"}
-    assert scheduled_jobs(dry) == jobs | {"study", "evaluate_sfm_reference"}
-    assert dry.stdout.count("rule train:") == 1  # the paper's method was trained by the fixture
+    assert scheduled_jobs(dry) == jobs | {"fuse", "fusion", "study", "evaluate_sfm_reference"}
+    trained = re.findall(r"output: (results/\S*)/model.pt", dry.stdout)
+    assert sorted(trained) == [
+        "results/study/fold_p3",
+        "results/study/fold_p3/photometric-ssim",
+        "results/study/fold_p3/seed1",
+    ]
     result = snakemake(workdir, "study")
     assert result.returncode == 0, result.stderr[-4000:]
+    for log in ["study/p3", "study/p3/seed1", "study/p3/photometric-ssim"]:
+        assert "(1 threads for the job)" in (workdir / f"logs/train/{log}.log").read_text()
+    seeds = [
+        pd.read_csv(workdir / f"results/study/fold_p3{part}/training_curves.csv")
+        for part in ["", "/seed1"]
+    ]
+    assert not seeds[0]["train_loss"].equals(seeds[1]["train_loss"])  # another seed, another run
     study = workdir / "results/study"
+    runs = pd.read_csv(study / "runs.csv")
+    assert list(zip(runs["method"], runs["seed"], strict=True)) == [
+        ("sfl+dcl", 0),
+        ("sfl+dcl", 1),
+        ("photometric-ssim", 0),
+        ("sfm", 0),
+    ]
     table = pd.read_csv(study / "table_1.csv").set_index("method")
     assert list(table.index) == ["sfl+dcl", "photometric-ssim", "sfm"]
     assert table["sfm_abs_rel"].notna().tolist() == [True, True, False]
-    assert table["sparse_truth_abs_rel"].between(0, 1).all()
-    wilcoxon = pd.read_csv(study / "wilcoxon.csv")
-    assert {"method_a", "method_b", "p_value", "ci_low", "ci_high"} <= set(wilcoxon)
-    for name in ["fig_4a_ct_per_patient.png", "fig_4b_ct_per_method.png", "fig_3_qualitative.png"]:
+    paper = runs[runs["method"] == "sfl+dcl"]
+    assert table.loc["sfl+dcl", "sfm_abs_rel"] == pytest.approx(paper["sfm_abs_rel"].mean())
+    assert table.loc["sfl+dcl", "seeds"] == 2 and table["sparse_truth_abs_rel"].between(0, 1).all()
+    comparisons = pd.read_csv(study / "comparisons.csv")
+    assert {"a", "b", "metric", "test", "estimate", "low", "high", "p_value", "p_holm"} <= set(
+        comparisons
+    )
+    assert set(comparisons["metric"]) == {"sfm_abs_rel", "dense_truth_abs_rel", "ct_residual_mm"}
+    figures = ["fig_runs.png", "fig_4a_ct_per_patient.png", "fig_4b_ct_per_method.png"]
+    for name in [*figures, "fig_3_qualitative.png"]:
         assert (study / name).stat().st_size > 1000
     per_fold = pd.read_csv(study / "methods_per_fold.csv")
     assert list(per_fold["method"]) == ["sfl+dcl", "photometric-ssim"]
-    assert per_fold["sfm_abs_rel_ratio"].iloc[0] == 1.0
-    fused = pd.read_csv(study / "fusion.csv")  # the fixture's report fused fold p3 already
+    assert per_fold["sfm_abs_rel_ratio"].iloc[0] == 1.0 and per_fold["seeds"].tolist() == [2, 1]
+    fused = pd.read_csv(study / "fusion.csv")
     assert set(fused["model"]) == {"fused_global", "fused_depth_scaling", "sfm_reference"}
     assert fused.loc[fused["fold"] == "fold_p3", "completeness"].between(0, 1).all()
     assert "../fold_p3/fusion/p3/figure.png" in (study / "study.md").read_text()
-    curves = pd.read_csv(workdir / "results/fold_p3/photometric-ssim/training_curves.csv")
+    curves = pd.read_csv(study / "fold_p3/photometric-ssim/training_curves.csv")
     assert {"val_photometric", "val_smoothness"} <= set(curves)
     again = snakemake(workdir, "-n", "study")
     assert "Nothing to be done" in again.stdout + again.stderr
@@ -181,8 +210,8 @@ def test_study_of_two_methods_trains_only_the_new_method_and_adds_a_third_alone(
     dry = snakemake(workdir, "-n", "study", "--configfile", str(added))
     assert dry.returncode == 0, dry.stderr[-2000:]
     assert scheduled_jobs(dry) == jobs | {"study"}
-    trained = re.findall(r"output: (results/fold_p3\S*)/model.pt", dry.stdout)
-    assert trained == ["results/fold_p3/sfl"]
+    trained = re.findall(r"output: (results/\S*)/model.pt", dry.stdout)
+    assert trained == ["results/study/fold_p3/sfl"]
 
 
 def test_an_unknown_study_method_is_named_with_the_known_ones(workdir):

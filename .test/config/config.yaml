@@ -70,6 +70,8 @@ methods:  # as in config/config.yaml
 study:
   folds: [p3]
   methods: [sfl+dcl, photometric-ssim]
+  seeds: {sfl+dcl: 2}
+  comparisons: [[sfl+dcl, photometric-ssim]]
   figure_fold: p3
   scaling: depth_scaling
 evaluation:
