@@ -9,6 +9,8 @@ seconds of ``--repeats`` forward and backward passes (the mean output's gradient
 untimed ones, eager, then compiled (inductor; the first compiled call, which compiles, is
 timed apart), then eager again, since the machine drifts. ``--no-onednn`` turns oneDNN off
 (``torch.backends.mkldnn.enabled``) for the whole run: PyTorch's own convolutions and batch norm.
+Run it on a new machine to see whether ``torch.compile`` or PyTorch's own kernels would pay
+there (decision 013 measured both on this project's CPUs: they did not).
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from sfm_overrides import add_set_option, sfm_overrides
+from fold import add_set_option, sfm_overrides
 
 from endodepth.evaluation.sfm_reference import read_reference
 from endodepth.training_data.sfm import SfmOptions, read_model, reconstruct_frames

@@ -12,6 +12,10 @@ validation subjects); a test patient's video is refused unless ``--final-evaluat
 (docs/protocol.md).
 
     python bench/sfm_synthetic.py [--videos cadaver1 dev3] [--set mapper=incremental ...]
+    python bench/sfm_synthetic.py --root .test --videos c1   # a run of snakemake --directory .test
+
+``--root`` is the workflow's working directory (default: the repository root), with
+``config/config.yaml`` and ``results/`` in it unless ``--config`` or ``--results`` say otherwise.
 """
 
 from __future__ import annotations
@@ -23,11 +27,17 @@ import time
 from pathlib import Path
 
 import yaml
-from fold import ROOT, add_final_evaluation_option, development_only, video_sheet
-from sfm_overrides import add_set_option, sfm_overrides
+from fold import (
+    add_final_evaluation_option,
+    add_root_option,
+    add_set_option,
+    development_only,
+    read_config_sheet,
+    sfm_overrides,
+    video_sheet,
+)
 from training_data_quality import depth_error, trajectory_error
 
-from endodepth.sheets import read_sheet
 from endodepth.synthetic.truth import read_truth
 from endodepth.training_data.point_filter import PointFilterOptions, filter_points
 from endodepth.training_data.sfm import SfmOptions, camera_section, read_model, reconstruct_frames
@@ -89,28 +99,32 @@ def measure_video(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", type=Path, default=ROOT / "config" / "config.yaml")
-    parser.add_argument("--results", type=Path, default=ROOT / "results")
+    add_root_option(parser)
+    parser.add_argument("--config", type=Path, help="default: ROOT/config/config.yaml")
+    parser.add_argument("--results", type=Path, help="default: ROOT/results")
     parser.add_argument("--videos", nargs="+", help="default: the sheet's development videos")
     parser.add_argument("--threads", type=int, default=2)
     add_set_option(parser)
     add_final_evaluation_option(parser)
     arguments = parser.parse_args()
-    config = yaml.safe_load(arguments.config.read_text())
-    sheet = video_sheet(config)
-    schema = yaml.safe_load((ROOT / "workflow/schemas/cameras.schema.yaml").read_text())
-    cameras = read_sheet(ROOT / config["cameras"], schema, "cameras")
+    root = arguments.root
+    config_path = arguments.config or root / "config" / "config.yaml"
+    config = yaml.safe_load(config_path.read_text())
+    results = arguments.results or root / "results"
+    sheet = video_sheet(config, root)
+    cameras = read_config_sheet(config, "cameras", root)
     development = sheet[
         (sheet["role"] == "development") | sheet["patient"].isin(config["folds"]["validation"])
     ]
     videos = arguments.videos or [v for v in development.index if sheet.loc[v, "truth"]]
-    development_only(config, sorted(set(sheet.loc[videos, "patient"])), arguments.final_evaluation)
+    patients = sorted(set(sheet.loc[videos, "patient"]))
+    development_only(config, patients, arguments.final_evaluation, root)
     overrides = sfm_overrides(arguments.set)
     for video in videos:
         camera = sheet.loc[video, "camera"]
         section = camera_section(config["sfm"], cameras.loc[camera]) | overrides
         row = measure_video(
-            arguments.results, video, camera, SfmOptions.from_config(section), arguments.threads
+            results, video, camera, SfmOptions.from_config(section), arguments.threads
         )
         print(json.dumps({**overrides, **row}), flush=True)
 

@@ -12,6 +12,9 @@ the same scores after median scaling). Prints one line per frame and the means o
     python bench/sim_to_real.py --model results/fold_patient4/model.pt \
         --data ../shared/data/real_sinus_dev --out benchmarks/sim_to_real.tsv
 
+``--frames N`` scores the first N frames only; ``--height`` and ``--width`` are the network
+grid (default: the ``sparse_data`` defaults; the model's training resolution is the natural one).
+
 The authors' SfM is a reference, not ground truth (SOURCE.txt).
 """
 
@@ -95,12 +98,14 @@ def main() -> None:
     parser.add_argument("--height", type=int, default=SparseDataOptions.height)
     parser.add_argument("--width", type=int, default=SparseDataOptions.width)
     parser.add_argument("--out", type=Path, default=None, help="per-frame TSV")
+    parser.add_argument("--frames", type=int, default=0, help="first frames only (0: all)")
     args = parser.parse_args()
     model = load_model(args.model)
     sfm = read_authors_sfm(args.data)
     mask = cv2.imread(str(args.data / "undistorted_mask.bmp"), cv2.IMREAD_GRAYSCALE) > 127
     rows = []
-    for j, frame in enumerate(sfm["frames"]):
+    frames = sfm["frames"][: args.frames] if args.frames else sfm["frames"]
+    for j, frame in enumerate(frames):
         bgr = cv2.imread(str(args.data / f"{frame:08d}.jpg"))
         image = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
         depth, _ = predict_depth(

@@ -1,10 +1,11 @@
 """Benchmark of the synthetic dataset generator (docs/synthetic.md).
 
-Generates one subject with the default config into a temporary folder on one core and prints the
-seconds of each part (anatomy, texture, rendering, encoding, calibration video, landmarks,
-truth, contact sheet), frames per second and the size of the files.
+Generates one subject with the ``synthetic`` section of a config (default: config/config.yaml)
+into a temporary folder on one core and prints the seconds of each part (anatomy, texture,
+rendering, encoding, calibration video, landmarks, truth, contact sheet), frames per second and
+the size of the files.
 
-    OMP_NUM_THREADS=1 python bench/synthesize.py [subject]
+    OMP_NUM_THREADS=1 python bench/synthesize.py [subject] [--config .test/config/config.yaml]
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import sys  # noqa: E402
+import argparse  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -22,12 +23,16 @@ import yaml  # noqa: E402
 
 from endodepth.synthetic.dataset import SyntheticOptions, synthesize_subject  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
+
 
 def main() -> None:
-    subject = sys.argv[1] if len(sys.argv) > 1 else "patient1"
-    config_file = yaml.safe_load(
-        (Path(__file__).resolve().parents[1] / "config/config.yaml").read_text()
-    )
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("subject", nargs="?", default="patient1")
+    parser.add_argument("--config", type=Path, default=ROOT / "config" / "config.yaml")
+    arguments = parser.parse_args()
+    subject = arguments.subject
+    config_file = yaml.safe_load(arguments.config.read_text())
     config = SyntheticOptions.from_config(config_file["synthetic"])
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()

@@ -13,7 +13,8 @@ calibrate .. sparse_data with the truth and prints one row per video:
   paper's frame interval), at the points the Sparse Flow Loss uses; also weighted by the soft
   mask, as the loss weights them;
 - speed: seconds of each stage from ``benchmarks/<rule>/<video>.tsv`` and the share of all
-  stages but SfM (calibration counted once per camera) in the SfM time.
+  stages but SfM (calibration counted once per camera) in the SfM time (the rules
+  ``sfm_features``, ``sfm_matches`` and ``sfm`` together, ``sfm_total_s``).
 
 Run from the workflow's working directory after the stages ran::
 
@@ -49,6 +50,7 @@ from endodepth.training_data.sparse_video import load_sparse_video
 from endodepth.training_data.undistortion import read_undistorted, undistorted_camera
 
 STAGES = ["undistort", "filter_points", "smooth_visibility", "sparse_data"]
+SFM_RULES = ["sfm_features", "sfm_matches", "sfm"]
 
 
 def calibration_errors(calibration_path: Path, camera: Camera) -> dict:
@@ -189,9 +191,10 @@ def evaluate_video(root: Path, row: pd.Series, cameras_per_video: float) -> dict
     sparse = load_sparse_video(video / "sparse")
     quality = pd.read_csv(video / "sfm_quality.tsv", sep="\t")
     chosen = quality[quality["chosen"]].iloc[0]
-    seconds = {rule: stage_seconds(root, rule, row["video"]) for rule in ["sfm", *STAGES]}
+    seconds = {rule: stage_seconds(root, rule, row["video"]) for rule in [*SFM_RULES, *STAGES]}
     seconds["calibrate"] = stage_seconds(root, "calibrate", row["camera"]) * cameras_per_video
     others = sum(seconds[rule] for rule in [*STAGES, "calibrate"])
+    seconds["sfm_total"] = sum(seconds[rule] for rule in SFM_RULES)
     return {
         "video": row["video"],
         **calibration_errors(calibration_path, truth.camera),
@@ -206,7 +209,7 @@ def evaluate_video(root: Path, row: pd.Series, cameras_per_video: float) -> dict
         ),
         **flow_errors(sparse, truth),
         **{f"{rule}_s": value for rule, value in seconds.items()},
-        "others_share_of_sfm_percent": 100 * others / seconds["sfm"],
+        "others_share_of_sfm_percent": 100 * others / seconds["sfm_total"],
     }
 
 

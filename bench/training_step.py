@@ -6,15 +6,17 @@
     python bench/training_step.py --configs config/config.yaml --method photometric-ssim
     python bench/training_step.py --configs config/config.yaml --batch-parts 1 null 1 null  # alternating
     python bench/training_step.py --configs config/config.yaml --set training.batch_size=16
+    python bench/training_step.py --root .test --configs .test/config/config.yaml --steps 2
 
 For each config it builds the fold's training data loader (DataLoader workers as configured),
 the network, layers, losses and optimizer exactly as training does, runs ``--warmup`` steps,
 then times ``--steps`` steps of the training loop (fetch batch, forward both frames, losses,
 backward, clipping, SGD step), once per ``--batch-parts`` value (``auto``: the config's;
 ``null``: one part per thread), one after the other in one run. Data: the fold's sparse
-folders (``results/videos/{video}/sparse``) when they exist at the config's resolution,
-otherwise generated videos of that resolution (``endodepth.synthetic.surface_scene``). Prints
-one TSV row per config and value.
+folders (``results/videos/{video}/sparse`` under ``--root``, the workflow's working directory,
+default the repository root) when they exist at the config's resolution, otherwise generated
+videos of that resolution (``endodepth.synthetic.surface_scene``). Prints one TSV row per
+config and value.
 """
 
 from __future__ import annotations
@@ -28,7 +30,14 @@ from pathlib import Path
 import pandas as pd
 import torch
 import yaml
-from fold import add_configs_option, first_fold, sparse_folders, with_overrides
+from fold import (
+    ROOT,
+    add_configs_option,
+    add_root_option,
+    first_fold,
+    sparse_folders,
+    with_overrides,
+)
 
 from endodepth.learning.batch_parts import BatchParts, intra_op_threads, part_shape
 from endodepth.learning.device import resolve_autocast, resolve_device
@@ -44,13 +53,12 @@ from endodepth.learning.training import (
 from endodepth.synthetic.surface_scene import make_video, surface_mesh
 from endodepth.training_data.sparse_video import SparseVideo, load_sparse_video
 
-ROOT = Path(__file__).resolve().parents[1]
 
-
-def fold_videos(config: dict) -> tuple[list[SparseVideo], str]:
-    """The first fold's training videos at the config's resolution, and where they came from."""
+def fold_videos(config: dict, root: Path = ROOT) -> tuple[list[SparseVideo], str]:
+    """The first fold's training videos at the config's resolution, and where they came from
+    (``root``: the workflow's working directory)."""
     height, width = config["sparse_data"]["height"], config["sparse_data"]["width"]
-    folders = sparse_folders(first_fold(config).training)
+    folders = sparse_folders(first_fold(config, root).training, root)
     if all(f.is_dir() for f in folders):
         videos = [load_sparse_video(f) for f in folders]
         if all((v.height, v.width) == (height, width) for v in videos):
@@ -71,6 +79,7 @@ def benchmark(
     method: str = "sfl+dcl",
     batch_parts: str = "auto",
     settings: tuple[str, ...] = (),
+    root: Path = ROOT,
 ) -> dict:
     config = with_overrides(yaml.safe_load(config_path.read_text()), list(settings))
     for section, keys in config.get("methods", {}).get(method, {}).items():
@@ -81,7 +90,7 @@ def benchmark(
         config["training"]["batch_parts"] = None if batch_parts == "null" else int(batch_parts)
     options = TrainingOptions.from_config(config["training"])
     model_config = ModelOptions.from_config(config["model"])
-    videos, source = fold_videos(config)
+    videos, source = fold_videos(config, root)
     dataset = PairDataset(
         videos,
         options.frame_interval,
@@ -104,7 +113,7 @@ def benchmark(
         dtype = resolve_autocast(options.autocast, device, model, shape)
         times = time_steps(parts, optimizer, scheduler, options, dataset, dtype, steps, warmup)
     return {
-        "config": str(config_path.relative_to(ROOT)),
+        "config": shown_path(config_path),
         "method": method,
         "data": source,
         "device": str(device),
@@ -115,6 +124,11 @@ def benchmark(
         "batch_size": options.batch_size,
         "steps": steps,
     } | times
+
+
+def shown_path(path: Path) -> str:
+    """``path`` relative to the repository root where it is inside it."""
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
 def time_steps(
@@ -161,6 +175,7 @@ def time_steps(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     add_configs_option(parser)
+    add_root_option(parser)
     parser.add_argument("--steps", type=int, default=10, help="timed steps per config")
     parser.add_argument("--paper-steps", type=int, default=2, help="timed steps for paper.yaml")
     parser.add_argument("--warmup", type=int, default=1)
@@ -184,7 +199,9 @@ def main() -> None:
         path = path.resolve()
         steps = args.paper_steps if path.name == "paper.yaml" else args.steps
         for parts in args.batch_parts:
-            row = benchmark(path, steps, args.warmup, args.autocast, args.method, parts, args.set)
+            row = benchmark(
+                path, steps, args.warmup, args.autocast, args.method, parts, args.set, args.root
+            )
             rows.append(row | {"set": " ".join(args.set)})
             table = pd.DataFrame(rows[-1:]).to_csv(sep="\t", index=False, header=len(rows) == 1)
             print(table, end="")

@@ -1,16 +1,19 @@
 """Train a development fold with config overrides and score it on its development subjects.
 
-    python bench/training_variants.py --out /tmp/variants/base
-    python bench/training_variants.py --out /tmp/variants/dev3 --test dev3
-    python bench/training_variants.py --out /tmp/variants/e20 --set training.epochs=20
-    python bench/training_variants.py --out /tmp/variants/c24 --set model.first_channels=24
-    python bench/training_variants.py --out /tmp/variants/ssim --method photometric-ssim \
+    python bench/training_variants.py --out variants/base
+    python bench/training_variants.py --out variants/dev3 --test dev3
+    python bench/training_variants.py --out variants/e20 --set training.epochs=20
+    python bench/training_variants.py --out variants/c24 --set model.first_channels=24
+    python bench/training_variants.py --out variants/ssim --method photometric-ssim \
         --set training.lr_max=3.0e-4
+    python bench/training_variants.py --root .test --test c1 --out variants/test  # .test's run
 
 Runs ``endodepth.learning.training.train`` on the sparse data of the fold of ``--test`` (a
 development subject, default dev1: its training videos are the sheet's training videos, its
-validation subject the config's; the workflow's ``results/videos/{video}/sparse`` folders, so
-run it after the sparse_data stage),
+validation subject the config's; the workflow's ``results/videos/{video}/sparse`` folders under
+``--root``, the workflow's working directory (default: the repository root, with
+``config/config.yaml`` unless ``--config`` names another), so run it after the sparse_data
+stage),
 the training and model sections of ``--method`` (a key of the config's ``methods``), with each
 ``--set section.key=value`` (sections ``training`` and ``model``, YAML values), on
 ``--threads`` torch threads. Then predicts the fold's **validation** videos and prints one TSV
@@ -33,8 +36,8 @@ import pandas as pd
 import torch
 import yaml
 from fold import (
-    ROOT,
     add_final_evaluation_option,
+    add_root_option,
     development_only,
     sparse_folders,
     video_sheet,
@@ -54,9 +57,10 @@ from endodepth.learning.training import TrainingOptions, TrainingOutputs, train
 from endodepth.training_data.sparse_video import load_sparse_grid, load_sparse_video
 
 
-def validation_scores(model_path: Path, video_name: str, truth: str, out: Path) -> dict:
-    """SfM-based and dense-truth means of one validation video."""
-    folder = ROOT / "results" / "videos" / video_name / "sparse"
+def validation_scores(model_path: Path, video_name: str, truth: str, out: Path, root: Path) -> dict:
+    """SfM-based and dense-truth means of one validation video (``root``: the workflow's
+    working directory)."""
+    (folder,) = sparse_folders([video_name], root)
     video = load_sparse_video(folder)
     predictions = out / f"{video_name}_predictions.npz"
     prediction = PredictionOptions()
@@ -67,7 +71,7 @@ def validation_scores(model_path: Path, video_name: str, truth: str, out: Path) 
     scores = {"sfm_abs_rel": sfm["abs_rel"], "sfm_delta_1.25": sfm["delta_1.25"]}
     if isinstance(truth, str) and truth:
         true_depth, _ = load_truth_on_grid(
-            ROOT / truth, load_sparse_grid(folder), video.frame_index
+            root / truth, load_sparse_grid(folder), video.frame_index
         )
         dense = dense_truth_evaluation(
             video_name, depth, video, true_depth, DenseTruthOptions(), prediction
@@ -79,7 +83,8 @@ def validation_scores(model_path: Path, video_name: str, truth: str, out: Path) 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", type=Path, default=ROOT / "config" / "config.yaml")
+    add_root_option(parser)
+    parser.add_argument("--config", type=Path, help="default: ROOT/config/config.yaml")
     parser.add_argument("--out", type=Path, required=True, help="folder for model and curves")
     parser.add_argument("--set", action="append", default=[], help="section.key=value")
     parser.add_argument("--threads", type=int, default=2)
@@ -89,20 +94,21 @@ def main() -> None:
     arguments = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     torch.set_num_threads(arguments.threads)
-    config = yaml.safe_load(arguments.config.read_text())
+    root = arguments.root
+    config = yaml.safe_load((arguments.config or root / "config" / "config.yaml").read_text())
     for section, keys in config.get("methods", {})[arguments.method].items():
         config[section] |= keys
     config = with_overrides(config, arguments.set)
     options = TrainingOptions.from_config(config["training"])
-    development_only(config, [arguments.test], arguments.final_evaluation)
-    fold = fold_videos(video_sheet(config), arguments.test, config["folds"]["validation"])
+    development_only(config, [arguments.test], arguments.final_evaluation, root)
+    fold = fold_videos(video_sheet(config, root), arguments.test, config["folds"]["validation"])
     outputs = TrainingOutputs.in_folder(arguments.out)
     start = time.perf_counter()
     curves = train(
         options,
         ModelOptions.from_config(config["model"]),
-        sparse_folders(fold.training),
-        sparse_folders(fold.validation),
+        sparse_folders(fold.training, root),
+        sparse_folders(fold.validation, root),
         outputs,
     )
     seconds = time.perf_counter() - start
@@ -115,9 +121,10 @@ def main() -> None:
     row["pairs_per_s"] = len(curves) * options.pairs_per_epoch / train_seconds
     row["data_wait_share"] = curves["data_wait_share"].mean()
     row["best_val_loss"] = curves["val_loss"].min()
-    sheet = video_sheet(config)
+    sheet = video_sheet(config, root)
     for name in [*fold.test, *fold.validation]:
-        row |= validation_scores(outputs.model, name, sheet.loc[name, "truth"], arguments.out)
+        truth = sheet.loc[name, "truth"]
+        row |= validation_scores(outputs.model, name, truth, arguments.out, root)
     print(pd.DataFrame([row]).to_csv(sep="\t", index=False, float_format="%.4g"), end="")
 
 

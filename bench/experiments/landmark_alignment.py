@@ -1,7 +1,7 @@
 """The CT evaluation's landmark alignment with the landmark depth limit on and off, and with one
 bad landmark per frame: how often a landmark is left out, initial and final residual and TRE.
 
-    python bench/landmark_alignment.py --results results --video cadaver1 \
+    python bench/experiments/landmark_alignment.py --results results --video cadaver1 \
         --predictions results/fold_patient4/predictions/cadaver1.npz [--register]
 
 Three landmark sets of the synthetic video, all picked by ``pick_landmarks`` with the

@@ -4,7 +4,7 @@ Times one registration of 3000 points against a 327,680-triangle cavity on one c
 compares IMLOP with Open3D ICP with scaling (point to point) on clean data, with 2 % smooth depth
 distortion and with 20 % gross outliers, from 10 degree / 3 mm / 10 % scale perturbations.
 
-    OMP_NUM_THREADS=1 python bench/imlop.py
+    OMP_NUM_THREADS=1 python bench/experiments/imlop.py
 """
 
 from __future__ import annotations

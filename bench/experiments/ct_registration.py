@@ -1,7 +1,7 @@
 """The CT evaluation of one video's predictions with IMLOP option overrides: time, split, scores.
 
-    python bench/ct_registration.py --results results --video cadaver1 \
-        --predictions /tmp/cadaver1_predictions.npz [--set displacement_tol=0.01 ...]
+    python bench/experiments/ct_registration.py --results results --video cadaver1 \
+        --predictions variants/base/cadaver1_predictions.npz [--set displacement_tol=0.01 ...]
 
 Runs :func:`endodepth.evaluation.fold.ct_evaluation` (the ``evaluate_ct`` rule's computation)
 on one thread for the video's landmark frames, once per ``--set`` group (``--set`` may repeat
@@ -36,7 +36,7 @@ from endodepth.evaluation.imlop import ImlopOptions  # noqa: E402
 from endodepth.evaluation.prediction import load_predictions  # noqa: E402
 from endodepth.training_data.sparse_video import load_sparse_grid, load_sparse_video  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def cumulative_seconds(profile: cProfile.Profile, function: str) -> float:

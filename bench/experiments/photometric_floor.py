@@ -1,9 +1,9 @@
 """How much a photometric loss can say on a video: its error at the SfM pose and at no motion.
 
-    python bench/photometric_floor.py --model results/fold_patient4/model.pt --video cadaver1
+    python bench/experiments/photometric_floor.py --model results/fold_patient4/model.pt --video cadaver1
 
-For pairs ``--intervals`` frames apart (registered frames of ``results/videos/{video}/sparse``)
-it prints the photometric error (L1, and 0.85 SSIM + 0.15 L1) of frame k warped into frame j
+For pairs ``--intervals`` frames apart (registered frames of ``<results>/videos/{video}/sparse``;
+``--results``: by default the repository's ``results/``) it prints the photometric error (L1, and 0.85 SSIM + 0.15 L1) of frame k warped into frame j
 with the SfM pose and the model's depth scaled to the SfM points (eq. 6): the floor a
 photometric method could reach with that depth, against the error with no motion (frame k as
 it is). Where the floor is near the no-motion error the loss cannot tell poses apart. The
@@ -25,7 +25,7 @@ from endodepth.learning.pairs import PairDataset
 from endodepth.learning.photometric import PhotometricLoss
 from endodepth.training_data.sparse_video import load_sparse_video
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def floor_row(model, video, interval: tuple[int, int], pairs: int, ssim_weight: float) -> dict:
@@ -53,10 +53,11 @@ def main() -> None:
     parser.add_argument("--video", default="cadaver1")
     parser.add_argument("--intervals", nargs="+", default=["1-2", "2-4", "5-30"])
     parser.add_argument("--pairs", type=int, default=16)
+    parser.add_argument("--results", type=Path, default=ROOT / "results")
     arguments = parser.parse_args()
     torch.set_num_threads(1)
     model = load_model(arguments.model)
-    video = load_sparse_video(ROOT / "results" / "videos" / arguments.video / "sparse")
+    video = load_sparse_video(arguments.results / "videos" / arguments.video / "sparse")
     rows = []
     for text in arguments.intervals:
         low, high = (int(v) for v in text.split("-"))

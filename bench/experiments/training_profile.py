@@ -1,10 +1,11 @@
 """Where a training step's seconds go: data, network forward, layers and losses, backward, step.
 
-    python bench/training_profile.py                           # fp32 and bf16, default config
-    python bench/training_profile.py --set model.first_channels=24 --set training.batch_size=16
+    python bench/experiments/training_profile.py            # fp32 and bf16, default config
+    python bench/experiments/training_profile.py --set model.first_channels=24 \
+        --set training.batch_size=16
 
-Builds the default fold's training step as :mod:`bench.training_step` does (the workflow's sparse
-folders when they exist, otherwise generated videos of the config's resolution), then times
+Builds the default fold's training step as ``bench/training_step.py`` does (the workflow's sparse
+folders under ``--root`` when they exist, otherwise generated videos of the config's resolution), then times
 ``--steps`` steps after ``--warmup`` per precision (``--precisions``, default ``fp32 bf16``) and
 prints one TSV row each: seconds per step split into ``data`` (the loader), ``network`` (the
 FC-DenseNet forward of both frames, measured by hooks on the model), ``losses`` (the rest of the
@@ -18,14 +19,13 @@ their share of it (the profiler slows the steps a little; the TSV row is then of
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
 import pandas as pd
 import torch
 import yaml
-from fold import with_overrides
-from training_step import fold_videos
 
 from endodepth.learning.device import autocast_context
 from endodepth.learning.model import FCDenseNet, ModelOptions, parameter_count
@@ -33,7 +33,11 @@ from endodepth.learning.objectives import SiameseLoss
 from endodepth.learning.pairs import EpochSampler, PairDataset, make_loader
 from endodepth.learning.training import TrainingOptions, make_optimizer
 
-ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/, for its modules (README.md)
+from fold import add_root_option, with_overrides  # noqa: E402
+from training_step import fold_videos  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
 PRECISIONS = {"fp32": None, "bf16": torch.bfloat16}
 
 
@@ -64,11 +68,11 @@ def operator_shares(recorder: torch.profiler.profile, count: int) -> pd.DataFram
 
 
 def profile(
-    config: dict, precision: str, steps: int, warmup: int, operators: int = 0
+    config: dict, precision: str, steps: int, warmup: int, operators: int = 0, root: Path = ROOT
 ) -> tuple[dict, pd.DataFrame | None]:
     options = TrainingOptions.from_config(config["training"])
     model_options = ModelOptions.from_config(config["model"])
-    videos, source = fold_videos(config)
+    videos, source = fold_videos(config, root)
     dataset = PairDataset(
         videos, options.frame_interval, options.min_points, options.seed, options.augment
     )
@@ -125,6 +129,7 @@ def profile(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    add_root_option(parser)
     parser.add_argument("--config", type=Path, default=ROOT / "config" / "config.yaml")
     parser.add_argument("--set", action="append", default=[], help="section.key=value")
     parser.add_argument(
@@ -138,7 +143,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     config = with_overrides(yaml.safe_load(args.config.read_text()), args.set)
     results = [
-        profile(config, precision, args.steps, args.warmup, args.operators)
+        profile(config, precision, args.steps, args.warmup, args.operators, args.root)
         for precision in args.precisions
     ]
     rows = [row for row, _ in results]

@@ -19,7 +19,7 @@ instead fuses the prediction with the true poses for ``max_depth_ratio`` 1.5 / 2
 ``truncation_voxels`` 4 / 8 (how the defaults were chosen, on the validation subject). Run
 from the workflow's working directory once the predictions exist::
 
-    python bench/fusion.py --fold patient4 --video cadaver1 [--sweep]
+    python bench/experiments/fusion.py --fold patient4 --video cadaver1 [--sweep]
 """
 
 from __future__ import annotations

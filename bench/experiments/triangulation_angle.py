@@ -10,21 +10,21 @@ scale, and the sparse-flow error at the kept points (pairs 5..30 apart; the func
 ``bench/training_data_quality.py``). With ``--real`` it reconstructs the 35 real sinus frames
 instead (default SfM options) and prints the points kept per minimum.
 
-    python bench/triangulation_angle.py --root . --video cadaver1 --angles 0 1 2 3 4 5 6 8
-    python bench/triangulation_angle.py --real --angles 0 0.5 1 1.25 1.5 2 3 5
+    python bench/experiments/triangulation_angle.py --root . --video cadaver1 --angles 0 1 2 3 4 5 6 8
+    python bench/experiments/triangulation_angle.py --real --angles 0 0.5 1 1.25 1.5 2 3 5
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import yaml
-from training_data_quality import depth_error, flow_errors
 
 from endodepth.evaluation.sfm_reference import read_reference
 from endodepth.synthetic.truth import read_truth
@@ -34,7 +34,10 @@ from endodepth.training_data.sparse_data import SparseDataOptions, build_sparse_
 from endodepth.training_data.undistortion import read_undistorted
 from endodepth.training_data.visibility import VisibilityOptions, smooth_segment_visibility
 
-REAL = Path(__file__).parents[1] / "../shared/data/real_sinus_dev"
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/, for its modules (README.md)
+from training_data_quality import depth_error, flow_errors  # noqa: E402
+
+REAL = Path(__file__).resolve().parents[2] / "../shared/data/real_sinus_dev"
 
 
 def points_at(model, angle: float) -> pd.DataFrame:

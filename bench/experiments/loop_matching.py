@@ -8,7 +8,7 @@ rendered through a distortion-free camera, so SfM runs on them as given. Then Sf
 models, camera path error after a similarity fit against the true path (% of the path length),
 points after the point filter, mean track length, wall time per phase.
 
-    python bench/loop_matching.py --set first_octave=0 [--subject cadaver1] [--frames 200] \
+    python bench/experiments/loop_matching.py --set first_octave=0 [--subject cadaver1] [--frames 200] \
         [--set quadratic_overlap=false]
 """
 
@@ -17,13 +17,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
-from sfm_overrides import add_set_option, sfm_overrides
 
 from endodepth.camera import fov_mask
 from endodepth.evaluation.sfm_reference import ReferenceSfm, measure_sfm
@@ -36,6 +36,9 @@ from endodepth.synthetic.sensor import Sensor
 from endodepth.synthetic.texture import make_slopes, make_texture
 from endodepth.synthetic.trajectory import make_trajectory
 from endodepth.training_data.sfm import SfmOptions
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # bench/, for its modules (README.md)
+from fold import add_set_option, sfm_overrides  # noqa: E402
 
 
 def render_round_trip(subject: str, frames: int, folder: Path) -> ReferenceSfm:
