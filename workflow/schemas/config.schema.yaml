@@ -310,7 +310,7 @@ properties:
         type: integer
         minimum: -1
         default: -1
-        description: First SIFT octave; -1 doubles the image first, 0 does not. On real sinus frames at octave 0 SIFT found a quarter of the features (537 against 2110 per frame; at 480 px 119 against 451), so -1 is the default; the embedded synthetic endoscopes set 0 in their camera sheet rows (their richly textured frames: 625-705 per frame at octave 0, several times faster; docs/decisions/018-sfm-defaults-on-development-data.md). A camera sheet row's first_octave replaces this value for that camera.
+        description: First SIFT octave; -1 doubles the image first, 0 does not. On real sinus frames at octave 0 SIFT found a quarter of the features (537 against 2110 per frame; at 480 px 119 against 451), so -1 is the default; the embedded synthetic endoscopes set 0 in their camera sheet rows (their richly textured frames, 625-705 per frame at octave 0, several times faster; docs/decisions/018-sfm-defaults-on-development-data.md). A camera sheet row's first_octave replaces this value for that camera.
       mask_margin_px:
         type: integer
         minimum: 0
