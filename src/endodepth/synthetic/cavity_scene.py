@@ -1,6 +1,6 @@
 """Check scene: a bumpy closed cavity (mm) seen by a pinhole camera inside it.
 
-Shared by tests/test_imlop.py, tests/test_ct_evaluation.py and bench/imlop.py. Independent
+Shared by tests/test_imlop.py, tests/test_ct_evaluation.py and bench/experiments/imlop.py. Independent
 of the synthetic anatomy generator on purpose. Depth is rendered with Open3D ray casting
 (:func:`endodepth.synthetic.render.pinhole_depth`).
 """

@@ -50,7 +50,7 @@ def make_trajectory(
     ``round_trip``: the first half of the frames goes in, the second half comes back out along
     the same arc lengths, still looking ahead (as a scope is withdrawn), with its own offsets,
     turns and roll: the way back sees the tissue of the way in again from other poses, far
-    apart in frame order (a loop for SfM, ``bench/loop_matching.py``).
+    apart in frame order (a loop for SfM, ``bench/experiments/loop_matching.py``).
     """
     t = np.arange(frames, dtype=np.float64)
     leg = t[: (frames + 1) // 2] if round_trip else t
