@@ -7,7 +7,7 @@
 For each config: the FLOPs of one training pair's network pass (both frames of the Siamese pair
 forward and backward through the FC-DenseNet at the config's resolution, counted by
 ``torch.utils.flop_counter``: convolutions and matrix products, multiply and add counted as two),
-the pairs the study trains (``study.folds`` x ``study.methods`` x ``training.epochs`` x
+the pairs the study trains (``study.folds`` x the runs of ``study.methods`` and ``study.seeds`` x ``training.epochs`` x
 ``training.pairs_per_epoch``), their product, and the hours that takes at each effective rate of
 ``--tflops``. The layers and losses (2 % of a CPU step, docs/throughput.md) and the photometric
 methods' pose network are not counted, so the hours are a lower bound at a given rate. A measured
@@ -38,9 +38,11 @@ def pair_flops(config: dict) -> int:
 
 
 def study_pairs(config: dict) -> int:
-    """Training pairs of every fold and method of the config's study."""
+    """Training pairs of every run of the config's study: each method on each fold, times its
+    seeds (``study.seeds``, one for a method not named there)."""
     study, training = config["study"], config["training"]
-    runs = len(study["folds"]) * len(study["methods"])
+    seeds = study.get("seeds", {})
+    runs = len(study["folds"]) * sum(seeds.get(m, 1) for m in study["methods"])
     return runs * training["epochs"] * training["pairs_per_epoch"]
 
 
