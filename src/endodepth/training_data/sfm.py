@@ -50,7 +50,9 @@ import multiprocessing
 import shutil
 import sqlite3
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar
@@ -571,13 +573,7 @@ def extract_features(
     are the same on any number of threads. Written in a work folder beside ``database`` and
     renamed when complete.
     """
-    database = Path(database)
-    if database.exists():
-        raise FileExistsError(f"{database} exists already; remove it to extract again")
-    work = database.with_name(database.name + ".work")
-    shutil.rmtree(work, ignore_errors=True)
-    work.mkdir(parents=True)
-    try:
+    with _new_database(database) as work:
         mask = work / "feature_mask.png"
         feature_mask(Path(mask_path), options.mask_margin_px, mask)
         feature_folder = Path(image_folder)
@@ -601,9 +597,6 @@ def extract_features(
         _extract(work / "database.db", feature_folder, image_names, mask, K, options, threads)
         seconds = time.perf_counter() - start
         log.info("features in %.1f s (%.2f frames/s)", seconds, len(image_names) / seconds)
-        (work / "database.db").rename(database)
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
 
 
 def match_features(
@@ -613,17 +606,25 @@ def match_features(
     (:func:`extract_features`) into a new database ``database`` (rule ``sfm_matches``): a
     copy, matched in a work folder beside it and renamed when complete. In the deterministic
     mode the matches are the same on any number of ``threads`` (:func:`_match`)."""
-    database = Path(database)
-    if database.exists():
-        raise FileExistsError(f"{database} exists already; remove it to match again")
-    work = database.with_name(database.name + ".work")
-    shutil.rmtree(work, ignore_errors=True)
-    work.mkdir(parents=True)
-    try:
+    with _new_database(database) as work:
         shutil.copyfile(features, work / "database.db")
         start = time.perf_counter()
         _match(work / "database.db", options, threads)
         log.info("matches in %.1f s on %d thread(s)", time.perf_counter() - start, threads)
+
+
+@contextmanager
+def _new_database(database: str | Path) -> Iterator[Path]:
+    """A work folder ``<database>.work`` for the block to write ``database.db`` in, renamed to
+    ``database`` when the block ends without an error; the folder is removed either way."""
+    database = Path(database)
+    if database.exists():
+        raise FileExistsError(f"{database} exists already; remove it to write it again")
+    work = database.with_name(database.name + ".work")
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    try:
+        yield work
         (work / "database.db").rename(database)
     finally:
         shutil.rmtree(work, ignore_errors=True)
