@@ -59,6 +59,7 @@ from endodepth.training_data.calibration import (
     load_calibration,
     save_calibration,
 )
+from endodepth.training_data.sfm import SfmOptions, extract_features
 from endodepth.training_data.sparse_video import save_sparse_video
 from endodepth.training_data.undistortion import (
     check_field_of_view,
@@ -615,6 +616,23 @@ def test_sparse_data_on_full_disk_names_the_folder(tmp_path):
     with file_size_limit(60_000), pytest.raises(OSError, match=pattern):
         with atomic_path(out) as folder:
             save_sparse_video(folder, video)  # NumPy's short write names no file
+    assert list((tmp_path / "v1").iterdir()) == []
+
+
+@pytest.mark.parametrize("limit_bytes", [0, 20_000])
+def test_sfm_features_on_full_disk_name_the_database(tmp_path, limit_bytes):
+    """A full disk when the feature mask (0 bytes) or COLMAP's database (20 kB) is written."""
+    frames = noise_frames(4, 120, 160)
+    names = [f"{index:06d}.png" for index in range(len(frames))]
+    for name, frame in zip(names, frames, strict=True):
+        write_image(tmp_path / name, cv2.GaussianBlur(frame, (5, 5), 1.0))
+    write_image(tmp_path / "mask.png", np.full((120, 160), 255, np.uint8))
+    K = np.array([[120.0, 0.0, 80.0], [0.0, 120.0, 60.0], [0.0, 0.0, 1.0]])
+    database = tmp_path / "v1" / "sfm_features.db"
+    pattern = rf"{re.escape(str(database))}.*\(disk full or not writable\?\)$"
+    options = SfmOptions(clahe_clip_limit=0.0)
+    with file_size_limit(limit_bytes), pytest.raises(OSError, match=pattern):
+        extract_features(tmp_path, names, tmp_path / "mask.png", K, database, options)
     assert list((tmp_path / "v1").iterdir()) == []
 
 

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import re
 import shutil
 import sqlite3
 import time
@@ -624,10 +625,32 @@ def _new_database(database: str | Path) -> Iterator[Path]:
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
     try:
-        yield work
-        (work / "database.db").rename(database)
+        with _write_errors_named(database):
+            yield work
+            (work / "database.db").rename(database)
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+@contextmanager
+def _write_errors_named(path: Path) -> Iterator[None]:
+    """Raise the write errors of the block that name no file as an ``OSError`` naming ``path``
+    and the likely cause: on a full disk COLMAP says "No registered database factory
+    succeeded." (its SQLite errors) and the system "File too large" or "No space left"."""
+    try:
+        yield
+    except RuntimeError as error:
+        if not re.search(r"database|sqlite|write", str(error), re.IGNORECASE):
+            raise
+        raise OSError(
+            f"COLMAP could not write {path}: {error} (disk full or not writable?)"
+        ) from error
+    except OSError as error:
+        if error.filename is not None:
+            raise
+        raise OSError(
+            error.errno, f"writing {path} failed: {error.strerror} (disk full or not writable?)"
+        ) from error
 
 
 def reconstruct(
@@ -669,9 +692,10 @@ def reconstruct(
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir()
     try:
-        rows, pieces = _map_and_check(
-            Path(database), Path(image_folder), image_names, work, options, threads, source
-        )
+        with _write_errors_named(work):
+            rows, pieces = _map_and_check(
+                Path(database), Path(image_folder), image_names, work, options, threads, source
+            )
     finally:
         shutil.rmtree(work, ignore_errors=True)
     table = pd.DataFrame(rows)
@@ -683,11 +707,15 @@ def reconstruct(
     check_chosen(table, best >= 0, options, source)
     partial = output_folder.with_name(output_folder.name + ".tmp")
     shutil.rmtree(partial, ignore_errors=True)
-    for row in table[table["segment"] >= 0].itertuples():
-        folder = partial / SEGMENTS_FOLDER / str(row.segment) if row.segment else partial
-        folder.mkdir(parents=True)
-        pieces[row.Index].write(folder)
-    partial.rename(output_folder)
+    try:
+        with _write_errors_named(output_folder):
+            for row in table[table["segment"] >= 0].itertuples():
+                folder = partial / SEGMENTS_FOLDER / str(row.segment) if row.segment else partial
+                folder.mkdir(parents=True)
+                pieces[row.Index].write(folder)
+            partial.rename(output_folder)
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
     return table
 
 
