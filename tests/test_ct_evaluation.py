@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
+import pandas as pd
 import pytest
 
 from endodepth.evaluation.ct import (
@@ -16,6 +19,7 @@ from endodepth.evaluation.ct import (
     true_points,
     write_registered_clouds,
 )
+from endodepth.evaluation.fold import landmarks_in_frame
 from endodepth.evaluation.imlop import Surface
 from endodepth.geometry import backproject, invert, rotation_angle_deg, transform
 from endodepth.synthetic.cavity_scene import (
@@ -191,3 +195,19 @@ def test_registered_clouds_and_summary_round_trip(tmp_path, view):
     assert row["residual_mm"] == result.residual_mm and row["tre_mm"] is None
     assert row["initial_tre_mm"] is None
     assert not row["rotation_bound_active"] and row["iterations"] > 1
+
+
+def test_landmarks_cropped_out_of_the_network_frame_are_left_out(caplog):
+    """A raw frame of another aspect ratio is cropped to the network's: landmarks outside are
+    left out, and a frame with fewer than 3 inside is skipped."""
+    picks = pd.DataFrame({"landmark": [0, 1, 2, 3]})
+    pixels = np.array([[10.0, 10.0], [27.5, 97.6], [60.0, 40.0], [100.0, 90.0]])
+    with caplog.at_level(logging.WARNING):
+        kept, kept_pixels = landmarks_in_frame("v1", 5, picks, pixels, (96, 128))
+    assert kept["landmark"].tolist() == [0, 2, 3]
+    np.testing.assert_array_equal(kept_pixels, pixels[[0, 2, 3]])
+    assert "v1 frame 5: landmark(s) [1] outside the network's 128x96 frame" in caplog.text
+    pixels[0] = [-1.0, 10.0]
+    kept, _ = landmarks_in_frame("v1", 5, picks, pixels, (96, 128))
+    assert kept is None
+    assert "2 landmark(s) inside the frame, the similarity fit needs 3; skipped" in caplog.text

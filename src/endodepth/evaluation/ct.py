@@ -119,6 +119,8 @@ def read_surface(path: str | os.PathLike, threads: int = 1) -> Surface:
 
 
 LANDMARK_COLUMNS = ["frame", "landmark", "u", "v", "x_mm", "y_mm", "z_mm"]
+MIN_FRAME_LANDMARKS = 3
+"""Landmarks a frame needs: the similarity fit to the CT needs 3 points."""
 """Columns of a landmarks CSV (docs/evaluation.md): raw-frame pixels (u, v), CT points in mm."""
 
 SURFACE_EXTENT_MM = (5.0, 1000.0)
@@ -148,11 +150,11 @@ def read_landmarks(path: str | os.PathLike) -> pd.DataFrame:
         {column: _landmark_column(path, raw[column], column) for column in LANDMARK_COLUMNS}
     )
     counts = table.groupby("frame").size()
-    few = counts[counts < 3]
+    few = counts[counts < MIN_FRAME_LANDMARKS]
     if len(few):
         raise ValueError(
-            f"{path}: frames {few.index.tolist()} have fewer than 3 landmarks; the similarity "
-            "to the CT needs at least 3 per frame"
+            f"{path}: frames {few.index.tolist()} have fewer than {MIN_FRAME_LANDMARKS} "
+            f"landmarks; the similarity to the CT needs at least {MIN_FRAME_LANDMARKS} per frame"
         )
     return table
 

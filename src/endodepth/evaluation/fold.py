@@ -23,7 +23,13 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from endodepth.evaluation.ct import CtFrameResult, CtOptions, evaluate_frame, frame_summary
+from endodepth.evaluation.ct import (
+    MIN_FRAME_LANDMARKS,
+    CtFrameResult,
+    CtOptions,
+    evaluate_frame,
+    frame_summary,
+)
 from endodepth.evaluation.imlop import ImlopOptions, Surface
 from endodepth.evaluation.metrics import scaled_depth_errors
 from endodepth.evaluation.prediction import PredictionOptions
@@ -224,6 +230,36 @@ def landmarks_to_training_grid(raw_uv: np.ndarray, grid: GridMapping) -> np.ndar
     return grid.network_from_raw(raw_uv)
 
 
+def landmarks_in_frame(
+    name: str, frame: int, picks: pd.DataFrame, pixels: np.ndarray, shape: tuple[int, int]
+) -> tuple[pd.DataFrame | None, np.ndarray]:
+    """The landmarks ``picks`` of ``frame`` whose network pixels ``pixels: (L, 2)`` fall inside
+    the network's frame of ``shape`` ``(H, W)``, with their pixels; ``None`` where fewer than
+    :data:`MIN_FRAME_LANDMARKS` are left. Leaving out and skipping are logged."""
+    height, width = shape
+    u, v = pixels[:, 0], pixels[:, 1]
+    inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+    if not inside.all():
+        log.warning(
+            "%s frame %d: landmark(s) %s outside the network's %dx%d frame (cropped away); left out",
+            name,
+            frame,
+            picks["landmark"].to_numpy()[~inside].tolist(),
+            width,
+            height,
+        )
+    if inside.sum() < MIN_FRAME_LANDMARKS:
+        log.warning(
+            "%s frame %d: %d landmark(s) inside the frame, the similarity fit needs %d; skipped",
+            name,
+            frame,
+            inside.sum(),
+            MIN_FRAME_LANDMARKS,
+        )
+        return None, pixels
+    return picks[inside], pixels[inside]
+
+
 def ct_evaluation(
     name: str,
     depth: np.ndarray,
@@ -238,8 +274,10 @@ def ct_evaluation(
     """Paper Fig. 4: register each landmark frame's prediction to the CT surface (IMLOP).
 
     ``landmarks`` has columns ``frame, landmark, u, v, x_mm, y_mm, z_mm`` (raw-frame pixels).
-    Frames that SfM did not register have no prediction here and are logged and skipped.
-    ``truth``: synthetic ``(true_depth: (N, H, W) mm on the training grid, cam_from_world:
+    Frames that SfM did not register have no prediction here and are logged and skipped. A
+    landmark outside the network's frame (a raw frame of another aspect ratio is cropped to it)
+    is left out, and a frame left with fewer than :data:`MIN_FRAME_LANDMARKS` is skipped, both
+    logged. ``truth``: synthetic ``(true_depth: (N, H, W) mm on the training grid, cam_from_world:
     (N, 4, 4))`` of the registered frames, for the true target registration error.
     Returns the per-frame table and the registration of each frame.
     """
@@ -251,6 +289,9 @@ def ct_evaluation(
             log.warning("%s: landmark frame %d was not registered by SfM; skipped", name, frame)
             continue
         pixels = landmarks_to_training_grid(picks[["u", "v"]].to_numpy(np.float64), grid)
+        picks, pixels = landmarks_in_frame(name, int(frame), picks, pixels, video.mask.shape)
+        if picks is None:
+            continue
         frame_truth = None if truth is None else (truth[0][j], invert(truth[1][j]))
         result = evaluate_frame(
             positive(depth[j]),
