@@ -109,14 +109,15 @@ sparse_data:
   count: track
 
 # CPU-sized FC-DenseNet (paper and authors' code: first_channels 48, growth 12, 5 x 4 layers,
-# bottleneck 4; see config/paper.yaml). Output `disparity` (depth 1 / (0.01 + 9.99 sigmoid),
-# between 0.1 and 100): the paper's linear output and the authors' `abs` let a pixel's depth
+# bottleneck 4; see config/paper.yaml); growth 8 chosen on the development folds
+# (docs/decisions/019-training-defaults-on-development-data.md). Output `disparity` (depth
+# 1 / (0.01 + 9.99 sigmoid), between 0.1 and 100): the paper's linear output and the authors' `abs` let a pixel's depth
 # reach zero, where the Depth Scaling ratio of eq. 6 explodes; with SGD, clipping at norm 1 kept
 # `abs` stable, with Adam (whose steps clipping does not bound) a fold's training diverged
 # on a CPU without bf16 (docs/decisions/001-output-activation.md).
 model:
   first_channels: 32
-  growth: 12
+  growth: 8
   down_layers: [2, 2, 2, 2, 2]
   bottleneck_layers: 2
   up_layers: [2, 2, 2, 2, 2]
@@ -153,7 +154,7 @@ training:
   lr_max: 2.0e-4
   lr_half_cycle_steps: 40
   momentum: 0.9
-  grad_clip_norm: 1.0
+  grad_clip_norm: 10.0  # the authors' value; chosen on the development folds (decision 019)
   channels_last: true
   autocast: auto
   batch_parts: 1  # null: one part per thread on a CPU: faster, a little less accurate (docs/throughput.md)
@@ -198,9 +199,9 @@ study:
   name: study
   train_threads: 1
   folds: [patient1, patient2, patient3, patient4, patient5]
-  methods: [sfl+dcl, sfl, photometric-l1, photometric-ssim]
+  methods: [sfl+dcl, sfl, photometric-l1]  # the better photometric baseline (decision 019)
   seeds: {sfl+dcl: 3, sfl: 3}
-  comparisons: [[sfl+dcl, sfl], [sfl+dcl, photometric-l1], [sfl+dcl, photometric-ssim]]
+  comparisons: [[sfl+dcl, sfl], [sfl+dcl, photometric-l1]]
   figure_fold: patient4
   scaling: depth_scaling
 

@@ -191,9 +191,9 @@ study:
   name: study
   train_threads: 1
   folds: [patient1, patient2, patient3, patient4, patient5]
-  methods: [sfl+dcl, sfl, photometric-l1, photometric-ssim]
+  methods: [sfl+dcl, sfl, photometric-l1]
   seeds: {sfl+dcl: 3, sfl: 3}
-  comparisons: [[sfl+dcl, sfl], [sfl+dcl, photometric-l1], [sfl+dcl, photometric-ssim]]
+  comparisons: [[sfl+dcl, sfl], [sfl+dcl, photometric-l1]]
   figure_fold: patient4
   scaling: depth_scaling
 

@@ -89,15 +89,11 @@ CONFIG_OVERRIDES = {
     "training.validation_pairs": 64,
     "training.lambda_2_switch_epoch": 3,
     "training.lr_half_cycle_steps": 40,
-    "training.grad_clip_norm": 1.0,
+    "model.growth": 8,
     "training.optimizer": "adam",
     "training.lr_min": 2.0e-5,
     "training.lr_max": 2.0e-4,
-    "study.comparisons": [
-        ["sfl+dcl", "sfl"],
-        ["sfl+dcl", "photometric-l1"],
-        ["sfl+dcl", "photometric-ssim"],
-    ],
+    "study.comparisons": [["sfl+dcl", "sfl"], ["sfl+dcl", "photometric-l1"]],
 }
 # The paper-scale configuration: paper resolution and more data-loader workers on a GPU.
 PAPER_OVERRIDES = {
