@@ -244,6 +244,14 @@ def sample_uniform(count: int, n_points: int, seed: int) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(count, size=n_points, replace=False))
 
 
+def pixels_inside(pixels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Which of ``pixels: (L, 2)`` (u, v; pixel centres at integers) lie inside an image of
+    ``shape`` ``(H, W)``, where bilinear reads have all four neighbours: ``(L,)`` bool."""
+    height, width = shape
+    u, v = pixels[:, 0], pixels[:, 1]
+    return (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+
+
 def landmark_points(depth: np.ndarray, K: np.ndarray, pixels: np.ndarray) -> np.ndarray:
     """Camera-frame points ``(L, 3)`` at landmark ``pixels: (L, 2)`` (u, v), bilinear depth.
 
@@ -253,7 +261,7 @@ def landmark_points(depth: np.ndarray, K: np.ndarray, pixels: np.ndarray) -> np.
     pixels = np.asarray(pixels, dtype=np.float64)
     height, width = depth.shape
     u, v = pixels[:, 0], pixels[:, 1]
-    inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+    inside = pixels_inside(pixels, depth.shape)
     if not inside.all():
         raise ValueError(f"landmark pixels outside the {width}x{height} image: {pixels[~inside]}")
     good = np.isfinite(depth) & (depth > 0)

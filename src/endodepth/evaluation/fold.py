@@ -29,6 +29,7 @@ from endodepth.evaluation.ct import (
     CtOptions,
     evaluate_frame,
     frame_summary,
+    pixels_inside,
 )
 from endodepth.evaluation.imlop import ImlopOptions, Surface
 from endodepth.evaluation.metrics import scaled_depth_errors
@@ -237,8 +238,7 @@ def landmarks_in_frame(
     the network's frame of ``shape`` ``(H, W)``, with their pixels; ``None`` where fewer than
     :data:`MIN_FRAME_LANDMARKS` are left. Leaving out and skipping are logged."""
     height, width = shape
-    u, v = pixels[:, 0], pixels[:, 1]
-    inside = (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+    inside = pixels_inside(pixels, shape)
     if not inside.all():
         log.warning(
             "%s frame %d: landmark(s) %s outside the network's %dx%d frame (cropped away); left out",
