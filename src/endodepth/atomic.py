@@ -24,7 +24,14 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["STOP_GRACE_S", "atomic_path", "exclusive_job", "stale_siblings", "temporary_path"]
+__all__ = [
+    "STOP_GRACE_S",
+    "atomic_path",
+    "exclusive_job",
+    "stale_siblings",
+    "temporary_path",
+    "write_error",
+]
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +54,7 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
-def _write_error(error: OSError, path: Path, temporary: Path) -> OSError:
+def write_error(error: OSError, path: Path, temporary: Path) -> OSError:
     """The error to raise for ``error`` while writing ``path`` through ``temporary``: ``error``
     itself where it names its file, else one naming ``path`` and the likely cause."""
     if error.errno is None:  # our own checks name their file; NumPy's short write does not
@@ -82,7 +89,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         yield temporary
         os.replace(temporary, path)
     except OSError as error:
-        raised = _write_error(error, path, temporary)
+        raised = write_error(error, path, temporary)
         if raised is error:
             raise
         raise raised from error

@@ -119,9 +119,10 @@ def read_surface(path: str | os.PathLike, threads: int = 1) -> Surface:
 
 
 LANDMARK_COLUMNS = ["frame", "landmark", "u", "v", "x_mm", "y_mm", "z_mm"]
+"""Columns of a landmarks CSV (docs/evaluation.md): raw-frame pixels (u, v), CT points in mm."""
+
 MIN_FRAME_LANDMARKS = 3
 """Landmarks a frame needs: the similarity fit to the CT needs 3 points."""
-"""Columns of a landmarks CSV (docs/evaluation.md): raw-frame pixels (u, v), CT points in mm."""
 
 SURFACE_EXTENT_MM = (5.0, 1000.0)
 """Plausible bounding-box diagonal of a CT surface in millimetres (the units rule)."""

@@ -66,6 +66,7 @@ import pandas as pd
 import pycolmap
 from PIL import Image
 
+from endodepth.atomic import write_error
 from endodepth.geometry import make_pose
 from endodepth.options import StageOptions
 from endodepth.training_data.sfm_checks import check_frames, dropped_summary, piece
@@ -648,9 +649,7 @@ def _write_errors_named(path: Path) -> Iterator[None]:
     except OSError as error:
         if error.filename is not None:
             raise
-        raise OSError(
-            error.errno, f"writing {path} failed: {error.strerror} (disk full or not writable?)"
-        ) from error
+        raise write_error(error, path, path) from error
 
 
 def reconstruct(
