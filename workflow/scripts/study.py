@@ -23,6 +23,7 @@ from endodepth.evaluation.study import (
     runs_figure,
     study_markdown,
     table_1,
+    write_table,
 )
 from endodepth.rule_log import log_to
 
@@ -56,7 +57,7 @@ tables = {
 }
 for name, table in tables.items():
     with atomic_path(output[name]) as path:
-        table.to_csv(path, index=False)
+        write_table(table, path)
 
 folds = [
     FoldFiles(f"fold_{p}", Path(summary), seed_0[p, paper], Path(curves))

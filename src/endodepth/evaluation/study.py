@@ -50,17 +50,20 @@ __all__ = [
     "ct_per_method_boxplot",
     "fold_table",
     "fused_models_table",
+    "interval_cell",
     "methods_per_fold_figure",
     "methods_per_fold_table",
     "qualitative_frames",
     "qualitative_rows",
     "qualitative_study_figure",
     "read_per_frame",
+    "read_table",
     "registered_cloud",
     "run_table",
     "runs_figure",
     "study_markdown",
     "table_1",
+    "write_table",
 ]
 
 PAPER_METHOD = "sfl+dcl"
@@ -96,6 +99,26 @@ FUSION_METRICS = (
 SFM_ONLY_MODEL = "sfm_reference"
 """The fused-model table's reference: the SfM-only mesh of the same video."""
 MISSING = "–"
+
+
+def write_table(table: pd.DataFrame, path: str | Path) -> None:
+    """One of the study's tables (runs, table_1, comparisons, ...) as CSV: a header of its
+    columns, a line per row, no index; :func:`read_table` reads it back."""
+    table.to_csv(path, index=False)
+
+
+def read_table(directory: str | Path, name: str) -> pd.DataFrame:
+    """The study table ``name`` (``runs``, ``table_1``, ``comparisons``, ...) of the study
+    written to ``directory`` (``results/<study.name>``) by :func:`write_table`.
+
+    A missing table is an error that names it and the command that writes it."""
+    path = Path(directory) / f"{name}.csv"
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"{path}: no such study table; the study writes it: snakemake --cores 2 study, "
+            f"with the --configfile whose study.name is {Path(directory).name}"
+        )
+    return pd.read_csv(path)
 
 
 def read_per_frame(path: str | Path, fold: str, method: str, seed: int = 0) -> pd.DataFrame:
@@ -520,17 +543,21 @@ def _cells(table: pd.DataFrame) -> pd.DataFrame:
     return table.astype(object).where(table.notna(), MISSING)
 
 
+def interval_cell(mean: float, low: float, high: float) -> str:
+    """A score as the Markdown shows it: "mean [low, high]", the interval left out where there
+    is none, a dash without a score."""
+    if pd.isna(mean):
+        return MISSING
+    return f"{mean:.3f}" if pd.isna(low) else f"{mean:.3f} [{low:.3f}, {high:.3f}]"
+
+
 def _with_intervals(table: pd.DataFrame) -> pd.DataFrame:
     """Table I for the Markdown: each score ``X`` with its ``X_low``, ``X_high`` as one cell
-    "mean [low, high]" (the interval left out where there is none); counts dropped."""
+    (:func:`interval_cell`); counts dropped."""
     shown = table[["method", "seeds", *METRICS]].copy()
     for column in METRICS:
         shown[column] = [
-            MISSING
-            if pd.isna(m)
-            else f"{m:.3f}"
-            if pd.isna(lo)
-            else f"{m:.3f} [{lo:.3f}, {hi:.3f}]"
+            interval_cell(m, lo, hi)
             for m, lo, hi in zip(
                 table[column], table[f"{column}_low"], table[f"{column}_high"], strict=True
             )
