@@ -24,6 +24,7 @@ from endodepth.evaluation.study import (
     MISSING,
     SFM_REFERENCE,
     interval_cell,
+    p_cell,
     read_table,
 )
 
@@ -78,7 +79,7 @@ def comparisons_side_by_side(tables: dict[str, pd.DataFrame]) -> pd.DataFrame:
                 continue
             r = found.iloc[0]
             row[draw] = interval_cell(r["estimate"], r["low"], r["high"])
-            row[f"{draw} p_holm"] = MISSING if pd.isna(r["p_holm"]) else f"{r['p_holm']:.2g}"
+            row[f"{draw} p_holm"] = p_cell(r["p_holm"])
         rows.append(row)
     return pd.DataFrame(rows)
 

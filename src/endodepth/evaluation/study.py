@@ -53,6 +53,7 @@ __all__ = [
     "interval_cell",
     "methods_per_fold_figure",
     "methods_per_fold_table",
+    "p_cell",
     "qualitative_frames",
     "qualitative_rows",
     "qualitative_study_figure",
@@ -551,6 +552,11 @@ def interval_cell(mean: float, low: float, high: float) -> str:
     return f"{mean:.3f}" if pd.isna(low) else f"{mean:.3f} [{low:.3f}, {high:.3f}]"
 
 
+def p_cell(p: float) -> str:
+    """A p-value as the Markdown shows it: two significant digits, a dash without one."""
+    return MISSING if pd.isna(p) else f"{p:.2g}"
+
+
 def _with_intervals(table: pd.DataFrame) -> pd.DataFrame:
     """Table I for the Markdown: each score ``X`` with its ``X_low``, ``X_high`` as one cell
     (:func:`interval_cell`); counts dropped."""
@@ -604,8 +610,8 @@ def study_markdown(
     ``figure.png``) and links to the figures (``{title: file name}``). ``fused_method``: the
     method the fused models come from."""
     shown = comparisons.assign(
-        p_value=[f"{p:.2g}" if pd.notna(p) else MISSING for p in comparisons["p_value"]],
-        p_holm=[f"{p:.2g}" if pd.notna(p) else MISSING for p in comparisons["p_holm"]],
+        p_value=[p_cell(p) for p in comparisons["p_value"]],
+        p_holm=[p_cell(p) for p in comparisons["p_holm"]],
     )
     parts = [
         "# Study across folds, methods and seeds",
